@@ -56,6 +56,8 @@ def cli_errors(fn):
 @app.callback()
 def _main(debug: Annotated[bool, typer.Option("--debug", help="Show full tracebacks.")] = False) -> None:
     _DEBUG["on"] = debug
+    if debug:
+        os.environ["SINGER_DEBUG"] = "1"  # workers and Prefect's console filter (flows/env.py) see it too
     _env_defaults()
 
 
@@ -235,6 +237,18 @@ def run(overrides: Overrides = None, multirun: Multirun = False) -> None:
             typer.echo(ev["table"])
         if ev.get("report"):
             typer.echo(f"report: {ev['report']}")
+
+
+@app.command()
+@cli_errors
+def verify(
+    args: Annotated[list[str] | None, typer.Argument(help="[PATH] [OVERRIDES]: a dataset, or the one the config generates")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Machine-readable report.")] = False,
+) -> None:
+    """Check a dataset against its manifest (file sha256s, counts, values); names every corrupt or missing shard."""
+    from flows.verify import verify_command
+
+    typer.echo(verify_command(args, as_json))
 
 
 @app.command()

@@ -6,6 +6,7 @@ Must run before `prefect` or `mlflow` is imported (their settings are read at im
 from __future__ import annotations
 
 import json
+import logging
 import os
 import urllib.request
 from pathlib import Path
@@ -32,23 +33,29 @@ def configure(artifacts: str | os.PathLike) -> dict:
         url = running_prefect_server(root)
         if url:
             os.environ["PREFECT_API_URL"] = url
+    quiet_prefect_console()
     return {"prefect": os.environ.get("PREFECT_API_URL", "ephemeral"), "mlflow": os.environ["MLFLOW_TRACKING_URI"]}
 
 
 def ensure_writable(artifacts: str | os.PathLike) -> Path:
-    """Fail before any work if the artifacts root cannot be written."""
-    from singer_core.errors import SingerError
+    """Fail before any work if the artifacts root cannot be written; then remove what writers that died
+    (kill -9, OOM, power loss) left in temporary folders, so crashed runs do not pile up on disk."""
+    from singer_core.errors import StorageError
+    from tasks.store import StageStore
 
     root = Path(artifacts)
     try:
+        if root.exists() and not root.is_dir():
+            raise NotADirectoryError(20, "Not a directory (it is a file)")
         root.mkdir(parents=True, exist_ok=True)
         probe = root / f".write-probe-{os.getpid()}"
         probe.write_text("ok")
         probe.unlink()
     except OSError as e:
-        raise SingerError(
+        raise StorageError(
             f"artifacts folder {root.resolve()} is not writable ({e.strerror}); set paths.artifacts=/a/writable/folder"
         ) from e
+    StageStore(root).sweep()
     return root
 
 
@@ -63,3 +70,27 @@ def running_prefect_server(root: Path) -> str | None:
             return url if r.status == 200 else None
     except (OSError, ValueError, KeyError):
         return None
+
+
+class _RunErrorsOffConsole(logging.Filter):
+    """Keeps flow/task-run ERROR records (tracebacks of a failed stage) off the terminal: the CLI reports
+    the failure itself, as one line for a SingerError. They still reach the Prefect API (the UI's logs);
+    `singer --debug` (SINGER_DEBUG=1) shows them on the terminal too."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if os.environ.get("SINGER_DEBUG") or record.levelno < logging.ERROR:
+            return True
+        return not record.name.startswith(("prefect.flow_runs", "prefect.task_runs"))
+
+
+def quiet_prefect_console() -> None:
+    """Install `_RunErrorsOffConsole` on Prefect's console handler (set up when prefect is imported)."""
+    from prefect.logging.configuration import ensure_logging_setup
+    from prefect.logging.handlers import PrefectConsoleHandler
+
+    ensure_logging_setup()
+
+    for handler in logging.getLogger().handlers:
+        if isinstance(handler, PrefectConsoleHandler) and not any(
+                isinstance(f, _RunErrorsOffConsole) for f in handler.filters):
+            handler.addFilter(_RunErrorsOffConsole())

@@ -31,6 +31,10 @@ class RenderError(SingerError):
     """A renderer cannot run with the requested backend or device."""
 
 
+class StorageError(SingerError):
+    """Outputs cannot be written: full disk, read-only or unwritable folder, a path outside the artifacts root."""
+
+
 def require(cond: bool, exc: type[SingerError], msg: str) -> None:
     """Raise ``exc(msg)`` unless ``cond``; keeps validation code one line per check."""
     if not cond:

@@ -9,7 +9,9 @@ from pathlib import Path
 
 from prefect import task
 
+from singer_core.data import DatasetError, verify_dataset
 from singer_core.policy.train import TrainParams
+from tasks.faults import fault_point
 from tasks.store import StageStore, stage_key
 
 VERSIONS = {"train_history": "1", "train_command": "1", "onnx": "1"}
@@ -63,6 +65,10 @@ def run_train(store: StageStore, stage: str, dataset: str, train: TrainParams, d
     if store.done(stage, key):
         return store.record(stage, key)
     ds_path = store.path("dataset", dataset) / "dataset.zarr"
+    report = verify_dataset(ds_path)  # never train on a dataset that lost or changed bytes since it was written
+    if not report.ok:
+        raise DatasetError(f"refusing to train: {report.line()}; run `singer verify` for the full list, delete "
+                           f"{store.path('dataset', dataset)} and rerun `singer generate` to rebuild it")
 
     def write(tmp: Path) -> dict:
         with _mlflow_run(stage, resolved, {"stage": stage, "key": key, "dataset_key": dataset}) as run:
@@ -71,6 +77,7 @@ def run_train(store: StageStore, stage: str, dataset: str, train: TrainParams, d
             def on_epoch(st: str, epoch: int, metrics: dict) -> None:
                 mlflow.log_metrics({f"{st}/{k}": float(v) for k, v in metrics.items()
                                     if isinstance(v, (int, float)) and k != "epoch"}, step=epoch)
+                fault_point(f"{stage}.epoch")  # test hook (tasks/faults.py)
 
             if stage == "train_history":
                 result = fit(ds_path, train, tmp, device, on_epoch=on_epoch, stages=("history",))

@@ -42,8 +42,8 @@ VERSIONS = {
     "trajectories": "1",
     "rollouts": "1",
     "perceive": "1",
-    "shard": "1",
-    "dataset": "1",
+    "shard": "2",  # 2: parts record their action bounds (checked again by `singer verify`)
+    "dataset": "2",  # 2: SHA256SUMS of every file, per-part action bounds in the manifest
 }
 
 
@@ -377,12 +377,13 @@ def run_dataset(store: StageStore, shards: list[str], dataset: DatasetParams, co
     def write(tmp: Path) -> dict:
         staging = tmp / "staging"
         staging.mkdir()
-        n = 0
+        n, used = 0, []
         for k in shards:
             part = store.path("shard", k) / "staging" / "part-000000"
             if part.is_dir():
                 (staging / f"part-{n:06d}").symlink_to(part.resolve(), target_is_directory=True)
                 n += 1
+                used.append(k)
         if n == 0:
             raise SingerError("no expert rollout survived (all were discarded); see the rollout stats in `singer status`")
         out = finalize_dataset(staging, tmp / "dataset.zarr", dataset, config=config or {}, expected_parts=n)
@@ -392,6 +393,6 @@ def run_dataset(store: StageStore, shards: list[str], dataset: DatasetParams, co
         from singer_core.data import SingerDataset
 
         ds = SingerDataset.open(out)
-        return {"samples": ds.num_samples, "windows": ds.num_windows, "shards": n}
+        return {"samples": ds.num_samples, "windows": ds.num_windows, "shards": n, "part_shards": used}
 
     return store.publish("dataset", key, write, {"dataset": dataset}, up)

@@ -18,6 +18,7 @@ from singer_core.data.schema import (
     DatasetParams,
     validate_batch,
 )
+from singer_core.data.verify import VerifyReport, content_digest, verify_dataset
 from singer_core.data.writer import ShardWriter, finalize_dataset, list_parts
 
 _TORCH_NAMES = ("WindowDataset", "history_horizon_steps", "delta_steps_from_timestamps")
@@ -30,11 +31,14 @@ __all__ = [
     "DatasetError",
     "DatasetParams",
     "ShardWriter",
+    "VerifyReport",
     "SingerDataset",
+    "content_digest",
     "finalize_dataset",
     "list_parts",
     "split_by_trajectory",
     "validate_batch",
+    "verify_dataset",
     *_TORCH_NAMES,
 ]
 

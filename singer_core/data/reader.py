@@ -5,7 +5,9 @@ On-disk layout (one Zarr v3 group; N samples at `control_hz`, W = samples per wi
     <dataset>/zarr.json         group attributes: format "singer-dataset", schema_version, params,
                                 num_samples, num_windows, config, scenes {id: name}, queries {id: text},
                                 versions {numpy, zarr, numcodecs, torch, singer}, git_revision,
-                                parts [{index, name, start, samples, windows, sha256 {array: hex}}]
+                                parts [{index, name, start, samples, windows, sha256 {array: hex},
+                                        action_low, action_high}]
+    <dataset>/SHA256SUMS        sha256 of every other file (`sha256sum -c` format; see data/verify.py)
     <dataset>/image/            [N, 3, H, W] uint8    turbo heatmap
     <dataset>/semantic/         [N, H, W]    float16  query similarity image
     <dataset>/state/            [N, 10]      float32  p m, v m/s (world, z down), q xyzw
@@ -35,10 +37,12 @@ from singer_core.data.schema import (
     ID_KEYS,
     PART_FORMAT,
     SCHEMA_VERSION,
+    SPECS,
     DatasetError,
     DatasetParams,
     array_sha256,
 )
+from singer_core.errors import SingerError
 
 SPLIT_LEVELS = ("scene", "query", "tree", "branch", "rollout")
 
@@ -80,6 +84,16 @@ class SingerDataset:
         missing = [k for k in (*ARRAY_NAMES, "meta/chunk_ends") if k not in group]
         if missing:
             raise DatasetError(f"dataset {p} lacks arrays {missing}; it is damaged, regenerate it")
+        try:
+            params = DatasetParams(**attrs["params"])
+        except (KeyError, TypeError, SingerError) as e:
+            raise DatasetError(f"dataset {p} has unreadable layout params ({e}); it is damaged, regenerate it") from e
+        for k in ARRAY_NAMES:  # the schema's dtypes only: nothing object-typed (pickled) is ever decoded
+            arr, want = group[k], (params.trailing_shape(k), np.dtype(SPECS[k].dtype))
+            if not isinstance(arr, zarr.Array) or (arr.shape[1:], arr.dtype) != want:
+                found = (getattr(arr, "shape", None), getattr(arr, "dtype", type(arr).__name__))
+                raise DatasetError(f"dataset {p}: array {k} is {found}, the schema says per-sample shape {want[0]} "
+                                   f"dtype {want[1]}; it was not written by this schema, regenerate it")
         return cls(p, group)
 
     # -- sizes and tables ------------------------------------------------------------------------

@@ -14,12 +14,14 @@ Design (two phases, so that "one dataset = one Zarr v3 group" holds for the prod
    checksums recomputed from the bytes read back), copies their windows in ascending part index —
    a deterministic order that does not depend on which writer finished first — into one group with
    window-long chunks and `shard_windows`-long shards, writes `meta/chunk_ends`, and records the
-   manifest (each part's index, first sample, counts and sha256 per array) in the group attributes.
-   That group is built in a temporary sibling folder and renamed into place as well.
+   manifest (each part's index, first sample, counts, sha256 per array and action bounds) in the group
+   attributes, and the sha256 of every file in `SHA256SUMS` (`sha256sum -c` format). That group is
+   built in a temporary sibling folder and renamed into place as well.
 
 The product opens with plain `zarr.open_group(path, mode="r")` (or `xarray.open_zarr(path,
 consolidated=False)`: every array has dimension names); `SingerDataset.verify()` re-checks the
-manifest checksums. Same inputs give byte-identical files: the attributes hold no time stamps.
+manifest checksums and `singer_core.data.verify.verify_dataset` everything (files, counts, values).
+Same inputs give byte-identical files: the attributes hold no time stamps.
 """
 
 from __future__ import annotations
@@ -53,6 +55,7 @@ from singer_core.data.schema import (
     package_versions,
     validate_batch,
 )
+from singer_core.data.verify import write_sums
 
 PART_RE = re.compile(r"^part-(\d{6})$")
 _DENIED = (errno.EACCES, errno.EPERM, errno.EROFS)
@@ -173,6 +176,8 @@ class ShardWriter:
             "samples": n,
             "windows": n // self.params.steps,
             "sha256": {k: array_sha256(v) for k, v in arrays.items()},
+            "action_low": self.action_low,
+            "action_high": self.action_high,
             "scenes": _id_table(scenes, arrays["scene_id"], "scene_id", where),
             "queries": _id_table(queries, arrays["query_id"], "query_id", where),
         }
@@ -259,7 +264,8 @@ def finalize_dataset(
                 if table.setdefault(k, v) != v:
                     raise DatasetError(f"part {i}: {name[:-1]} id {k} is {v!r}, an earlier part says {table[k]!r}")
         manifest.append({"index": i, "name": parts[i].name, "start": start, "samples": a["samples"],
-                         "windows": a["windows"], "sha256": a["sha256"]})
+                         "windows": a["windows"], "sha256": a["sha256"],
+                         "action_low": a.get("action_low"), "action_high": a.get("action_high")})
         start += a["samples"]
     n = start
     attrs = {
@@ -287,6 +293,7 @@ def finalize_dataset(
             compressors=BloscCodec(cname="zstd", clevel=params.compression_level),
             attributes={"description": "cumulative end sample index of each window (exclusive)"},
         )
+        write_sums(tmp)  # per-file sha256 (SHA256SUMS), for `singer verify` and `sha256sum -c`
     except BaseException as e:
         shutil.rmtree(tmp, ignore_errors=True)
         if isinstance(e, PermissionError):
