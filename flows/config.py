@@ -87,6 +87,8 @@ class RunnerConfig:
     def __post_init__(self) -> None:
         if self.kind not in ("local", "dask"):
             raise ConfigError(f"runner.kind must be local or dask, got '{self.kind}'")
+        if self.address and not self.address.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
+            raise ConfigError(f"runner.address must be a Dask scheduler address like tcp://host:8786, got '{self.address}'")
         if self.workers < 1 or self.threads_per_worker < 1 or self.branches_per_batch < 1:
             raise ConfigError(
                 "runner.workers, runner.threads_per_worker and runner.branches_per_batch must be >= 1, got "

@@ -12,6 +12,7 @@ from prefect import flow, task
 
 from flows.config import SingerConfig, compose_config, load_scene_spec, to_typed
 from flows.progress import StageProgress
+from flows.runner import stage_runner
 from singer_core.errors import SingerError
 from tasks.store import StageStore, stage_key
 
@@ -126,7 +127,7 @@ def evaluate_flow(overrides: list[str] | None = None, show_progress: bool = Fals
     ek = learn_and_evaluate_keys(cfg, keys)
     before = {("evaluate", ek["evaluate"])} if store.done("evaluate", ek["evaluate"]) else set()
     progress = StageProgress(enabled=show_progress)
-    with progress:
+    with stage_runner(cfg), progress:
         submit_evaluate(cfg, OmegaConf.to_container(dcfg, resolve=True), keys, [], progress)
         progress.drain()
     out = evaluate_summary(store, ek, before)

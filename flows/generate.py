@@ -16,23 +16,9 @@ from prefect.futures import wait
 from flows.config import SingerConfig, compose_config, to_typed
 from flows.plan import GeneratePlan, plan_generate, rollout_inputs
 from flows.progress import StageProgress
+from flows.runner import stage_runner
 from tasks import generate as T
 from tasks.store import StageStore
-
-
-def task_runner(cfg: SingerConfig):
-    """Prefect task runner from the `runner` group: threads here, or Dask (local or remote cluster)."""
-    if cfg.runner.kind == "dask":
-        from prefect_dask import DaskTaskRunner
-
-        if cfg.runner.address:
-            return DaskTaskRunner(address=cfg.runner.address)
-        return DaskTaskRunner(cluster_kwargs={"n_workers": cfg.runner.workers,
-                                              "threads_per_worker": cfg.runner.threads_per_worker,
-                                              "processes": True, "dashboard_address": None})
-    from prefect.task_runners import ThreadPoolTaskRunner
-
-    return ThreadPoolTaskRunner(max_workers=cfg.runner.workers)
 
 
 def submit_generate(cfg: SingerConfig, resolved: dict, progress: StageProgress | None = None) -> tuple[GeneratePlan, object]:
@@ -94,7 +80,7 @@ def generate_flow(overrides: list[str] | None = None, show_progress: bool = Fals
     plan = plan_generate(cfg)
     before = {(st, k) for st, k, _ in plan.stage_keys() if store.done(st, k)}
     progress = StageProgress(enabled=show_progress)
-    with progress:
+    with stage_runner(cfg), progress:
         _, ds = submit_generate(cfg, OmegaConf.to_container(dcfg, resolve=True), progress)
         progress.drain()
         wait([ds])

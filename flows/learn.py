@@ -10,6 +10,7 @@ from flows.config import SingerConfig, compose_config, to_typed
 from flows.generate import submit_generate, summarize
 from flows.plan import plan_generate
 from flows.progress import StageProgress
+from flows.runner import stage_runner
 from singer_core.errors import SingerError
 from tasks import learn as L
 from tasks.store import StageStore
@@ -54,7 +55,7 @@ def train_flow(overrides: list[str] | None = None, show_progress: bool = False) 
     keys = learn_keys(cfg, plan.dataset)
     before = {(st, k) for st, k in keys.items() if store.done(st, k)}
     progress = StageProgress(enabled=show_progress)
-    with progress:
+    with stage_runner(cfg), progress:
         submit_learn(cfg, OmegaConf.to_container(dcfg, resolve=True), plan.dataset, [], progress)
         progress.drain()
     return {"learn": _learn_summary(store, keys, before)}
@@ -75,7 +76,7 @@ def pipeline_flow(overrides: list[str] | None = None, show_progress: bool = Fals
     eval_keys = learn_and_evaluate_keys(cfg, keys)
     before = {(st, k) for st, k in {**keys, **eval_keys}.items() if store.done(st.split(":")[0], k)}
     progress = StageProgress(enabled=show_progress)
-    with progress:
+    with stage_runner(cfg), progress:
         _, ds = submit_generate(cfg, resolved, progress)
         _, onnx = submit_learn(cfg, resolved, plan.dataset, [ds], progress)
         submit_evaluate(cfg, resolved, keys, [onnx], progress)

@@ -1,0 +1,58 @@
+"""Which executor runs the stages (config group `runner`): the flow's Prefect thread pool, or
+Dask through prefect-dask — a LocalCluster of worker processes, or an existing cluster by address.
+
+The flows compose their config inside the flow run (so a deployment triggered from the Prefect UI can
+take any override, `runner=dask` included). Prefect has entered the flow's default task runner by then,
+so `stage_runner` starts the configured one and makes it the flow run's runner for the submissions
+made inside it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+from prefect.context import FlowRunContext
+from prefect.task_runners import TaskRunner
+
+from flows.config import SingerConfig
+
+
+def dask_task_runner(cfg: SingerConfig) -> TaskRunner:
+    """A fresh (not yet started) prefect-dask runner for `cfg.runner` (kind dask)."""
+    import logging
+    import os
+
+    # Dask logs every worker start and stop at INFO; keep the terminal to warnings (workers inherit this).
+    os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "warning")
+    from prefect_dask import DaskTaskRunner
+
+    logging.getLogger("distributed").setLevel(os.environ["DASK_LOGGING__DISTRIBUTED"].upper())
+    r = cfg.runner
+    if r.address:  # validated at start-up (RunnerConfig)
+        return DaskTaskRunner(address=r.address)
+    # Processes, not threads: CasADi graph construction is not thread-safe (tasks/stages.py serialises it
+    # per process), and CPU splatting wants one torch thread per core.
+    return DaskTaskRunner(cluster_kwargs={"n_workers": r.workers, "threads_per_worker": r.threads_per_worker,
+                                          "processes": True, "dashboard_address": None})
+
+
+@contextmanager
+def stage_runner(cfg: SingerConfig) -> Iterator[TaskRunner]:
+    """Inside a flow run: submit tasks to the runner `cfg.runner` names; shut it down on exit.
+
+    Futures must be resolved before the block ends (a Dask LocalCluster closes with it).
+    """
+    ctx = FlowRunContext.get()
+    if ctx is None:
+        raise RuntimeError("stage_runner() must be used inside a Prefect flow run")
+    if cfg.runner.kind == "local":  # the flow's own thread pool, already running
+        yield ctx.task_runner
+        return
+    saved = ctx.task_runner
+    with dask_task_runner(cfg) as runner:
+        ctx.task_runner = runner
+        try:
+            yield runner
+        finally:
+            ctx.task_runner = saved
