@@ -6,3 +6,5 @@ velocity_noise: 0.4        # m/s, uniform +- per axis on the start velocity
 attitude_noise_deg: 10.0   # start attitude rotated about a random axis by up to this
 time_jitter: 0.5           # s, +- on each evenly spread start time along the branch
 rollouts_per_branch: 4     # 2 s windows flown per branch
+thrust_noise: 0.03         # std of noise on the applied normalized thrust (DART; the label stays the expert's)
+rate_noise: 0.25           # rad/s, std of noise on the applied body rates, held one control step

@@ -30,6 +30,10 @@ class RandomizationParams:
     attitude_noise_deg: rotation of the start attitude about a random axis, uniform in [0, this]
     time_jitter: s, uniform ± on each evenly spread start time along the branch
     rollouts_per_branch: repetitions (start times) per branch
+    thrust_noise, rate_noise: std of Gaussian noise added to the expert's normalized thrust and body
+        rates (rad/s) before they are applied, held for one control step. The dataset keeps the clean
+        expert command as the label (DART, Laskey et al. 2017): the drone drifts off the reference the
+        way a learned policy would, and the labels show how the expert recovers.
     """
 
     mass_scale: list[float]
@@ -39,13 +43,15 @@ class RandomizationParams:
     attitude_noise_deg: float
     time_jitter: float
     rollouts_per_branch: int
+    thrust_noise: float = 0.0
+    rate_noise: float = 0.0
 
     def __post_init__(self) -> None:
         for key in ("mass_scale", "k_th_scale"):
             lo_hi = list(getattr(self, key))
             if len(lo_hi) != 2 or not 0 < lo_hi[0] <= lo_hi[1]:
                 raise ConfigError(f"randomization.{key} must be [lo, hi] with 0 < lo <= hi, got {lo_hi}")
-        for key in ("position_noise", "velocity_noise", "attitude_noise_deg", "time_jitter"):
+        for key in ("position_noise", "velocity_noise", "attitude_noise_deg", "time_jitter", "thrust_noise", "rate_noise"):
             if getattr(self, key) < 0:
                 raise ConfigError(f"randomization.{key} must be >= 0, got {getattr(self, key)}")
         if self.attitude_noise_deg >= 90:
@@ -129,12 +135,17 @@ def randomized_rollouts(
     n_rep = randomization.rollouts_per_branch
     steps = params.window_steps
     window_s = steps * drone.dt
-    x0s, thetas, refs, meta = [], [], [], []
+    x0s, thetas, refs, meta, noises = [], [], [], [], []
+    noise_std = np.array([randomization.thrust_noise, *[randomization.rate_noise] * 3])
     for traj, bid in zip(trajectories, branch_ids):
         rng = np.random.default_rng(np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, int(bid))))
+        # A separate stream for command noise: changing the noise leaves starts and θ as they were.
+        noise_rng = np.random.default_rng(np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, int(bid), 1)))
         for rep, t0 in enumerate(start_times(traj.duration, window_s, n_rep, randomization.time_jitter, rng)):
             theta = drone.theta * np.array([rng.uniform(*randomization.mass_scale), rng.uniform(*randomization.k_th_scale)])
             x0s.append(sample_start(traj, float(t0), randomization, rng))
+            if noise_std.any():  # per branch and repetition: independent of batching
+                noises.append(noise_rng.normal(size=(steps, 4)) * noise_std)
             thetas.append(theta)
             refs.append((traj, int(round(t0 / traj.dt))))
             meta.append((int(bid), rep, float(t0)))
@@ -155,7 +166,10 @@ def randomized_rollouts(
             err[i] = max(err[i], float(np.linalg.norm(state.x[i, :3] - x_ref[0, :3])))
             controllers[i], actions[i, k], info = expert.solve(controllers[i], state.x[i], x_ref, u_ref, theta[i])
             failures += int(not info.success)
-        state, _ = sim.step(state, actions[:, k])
+        applied = actions[:, k]
+        if noises:  # DART: fly the perturbed command, keep the expert's clean one as the label
+            applied = np.clip(applied + np.stack([n[k] for n in noises]), drone.u_min, drone.u_max)
+        state, _ = sim.step(state, applied)
     diverged = (err > params.max_tracking_error) | ~np.isfinite(states).all(axis=(1, 2))
     bad = state.collided | state.out_of_bounds | diverged
     keep = ~bad

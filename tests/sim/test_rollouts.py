@@ -64,6 +64,31 @@ def test_rollouts_are_clean_windows_and_reproducible(setup):
     assert np.all((a.start_times >= 0) & (a.start_times <= free.duration - 2.0 + 1e-9))
 
 
+def test_dart_noise_perturbs_the_flight_but_labels_stay_the_experts(setup):
+    """With command noise the drone flies u + noise while the stored label is the MPC's clean u: replaying
+    the labels no longer reproduces the states; without noise it does (to float32 precision)."""
+    from singer_core.dynamics import step
+
+    drone, expert, sim, free, _, _ = setup
+    rp = dataclasses.replace(load(RandomizationParams, CONF / "randomization" / "default.yaml"), rollouts_per_branch=2)
+    clean = dataclasses.replace(rp, thrust_noise=0.0, rate_noise=0.0)
+    noisy = dataclasses.replace(rp, thrust_noise=0.05, rate_noise=0.5)
+    runs = {}
+    for name, p in (("clean", clean), ("noisy", noisy)):
+        runs[name] = randomized_rollouts([free], [0], sim, expert, p, RolloutParams(40, 1.5),
+                                         np.random.SeedSequence(3, spawn_key=(0,)))
+        assert runs[name].stats["kept"] == 2
+    for name, out in runs.items():
+        x, u, th = out.states.astype(np.float64), out.actions.astype(np.float64), out.theta.astype(np.float64)
+        replay = np.stack([step(drone, x[:, k], u[:, k], th) for k in range(x.shape[1] - 1)], axis=1)
+        gap = np.abs(replay[..., :3] - x[:, 1:, :3]).max()
+        assert (gap < 1e-4) if name == "clean" else (gap > 1e-3), (name, gap)
+    # Labels stay inside the input box; the noisy flight is a different flight from the same starts.
+    assert np.all(runs["noisy"].actions >= drone.u_min - 1e-6) and np.all(runs["noisy"].actions <= drone.u_max + 1e-6)
+    np.testing.assert_allclose(runs["noisy"].states[:, 0], runs["clean"].states[:, 0])
+    assert not np.allclose(runs["noisy"].states[:, -1], runs["clean"].states[:, -1])
+
+
 def test_colliding_rollouts_are_discarded_and_counted(setup):
     drone, expert, sim, _, centroid, tp = setup
     into_wall = shape_trajectory(np.array([[0.0, 0.0, -1.5], [2.0, 0.0, -1.5], [3.6, 0.0, -1.5]]), centroid + [1.0, 0, 0],
