@@ -166,6 +166,9 @@ def compose_config(overrides: list[str] | None = None, config_name: str = "confi
             cfg = compose(config_name=config_name, overrides=list(overrides or []))
     except (HydraException, OmegaConfBaseException) as e:
         raise ConfigError(f"bad config or override: {_one_line(e)} (see `singer --help` and conf/)") from e
+    except AssertionError as e:  # OmegaConf asserts when an override reaches into an optional section left unset
+        raise ConfigError(f"bad override among {list(overrides or [])}: it sets a key inside a section the selected config "
+                          "group does not have (perception.clipseg.* needs perception=clipseg)") from e
     return cfg
 
 

@@ -1,7 +1,8 @@
 """Perception: what the policy sees (turbo heatmap of a semantic score) and the backend protocol.
 
 Backends (the rendered semantic field, CLIPSeg) are swappable behind ``PerceptionBackend``, chosen
-in one factory that lands with the first concrete backend.
+in one factory (`singer_core.perception.factory.make_backend`). Submodules import lazily: CLIPSeg
+pulls in transformers only when it is used.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from singer_core.perception.colormap import (
     NORMALIZER_MODES,
     NormalizerState,
     RunningNormalizer,
+    heatmap,
     turbo,
     turbo_lut,
 )
@@ -25,10 +27,21 @@ class PerceptionBackend(Protocol):
 
     The state (e.g. a ``NormalizerState``) belongs to the caller: ``reset`` makes it at rollout
     start and ``perceive`` returns the updated one, so a backend object holds no rollout data.
+    ``perceive`` is ``colorize(state, score(frames))``: scoring is stateless, so batched callers
+    (`factory.perceive_sequences`) score every frame of many rollouts in one call, then colour them
+    in time order. Concrete backends also say which frames they need (``inputs``: "channels" | "rgb").
     """
 
     def reset(self, batch: int) -> Any:
         """State for ``batch`` fresh rollouts."""
+        ...
+
+    def score(self, frames: RenderOutput) -> np.ndarray:
+        """frames for B cameras -> raw semantic score [B, H, W] float32 at the policy resolution."""
+        ...
+
+    def colorize(self, state: Any, raw: np.ndarray) -> tuple[Any, np.ndarray]:
+        """raw [B, H, W] -> (new state, images [B, 3, H, W] uint8 RGB): `colormap.heatmap` for both backends."""
         ...
 
     def perceive(self, state: Any, frames: RenderOutput) -> tuple[Any, np.ndarray, np.ndarray]:
@@ -41,6 +54,7 @@ __all__ = [
     "NormalizerState",
     "PerceptionBackend",
     "RunningNormalizer",
+    "heatmap",
     "turbo",
     "turbo_lut",
 ]

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from singer_core.errors import ConfigError, SingerError
@@ -21,6 +20,8 @@ NORMALIZER_MODES = ("max", "minmax")
 
 def turbo_lut() -> np.ndarray:
     """[256, 3] uint8 RGB: OpenCV's COLORMAP_TURBO table (for torch/ONNX code that gathers by index)."""
+    import cv2  # imported here: torch-only machines (the CLIPSeg benchmark) import this package without OpenCV
+
     ramp = np.arange(256, dtype=np.uint8).reshape(1, 256)
     return np.ascontiguousarray(cv2.applyColorMap(ramp, cv2.COLORMAP_TURBO)[0, :, ::-1])
 
@@ -31,6 +32,8 @@ def turbo(x: np.ndarray) -> np.ndarray:
     Values are clipped to [0, 1] and quantised to 256 levels; NaN maps to 0 (dark blue), like
     "no semantic evidence". OpenCV returns BGR, flipped here to RGB.
     """
+    import cv2
+
     x = np.asarray(x)
     if x.ndim < 2:
         raise SingerError(f"turbo expects an array [..., H, W], got shape {x.shape}")
@@ -116,3 +119,13 @@ class RunningNormalizer:
         y = np.where(seen, np.clip(y, 0.0, 1.0), 0.0)
         y = np.where(np.isnan(x), np.nan, y)
         return new, y.astype(np.float32)
+
+
+def heatmap(norm: RunningNormalizer, state: NormalizerState, raw: np.ndarray) -> tuple[NormalizerState, np.ndarray]:
+    """raw [B, H, W] semantic scores -> (new state, images [B, 3, H, W] uint8 RGB turbo).
+
+    The one path from a backend's score to the policy image (semantic field and CLIPSeg alike), so the
+    policy sees the same kind of image whichever backend made it.
+    """
+    state, scaled = norm.normalize(state, raw)
+    return state, np.ascontiguousarray(turbo(scaled).transpose(0, 3, 1, 2))
