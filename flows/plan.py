@@ -70,6 +70,10 @@ def check_consistency(cfg: SingerConfig) -> None:
         raise ConfigError(f"dataset.control_hz={cfg.dataset.control_hz} differs from drone.control_hz={cfg.drone.control_hz}")
     if not cfg.queries.targets:
         raise ConfigError("queries.targets is empty; list at least one {scene, query} pair (see conf/queries/)")
+    if cfg.runtime.normalizer_mode != cfg.perception.normalizer:
+        raise ConfigError(f"runtime.normalizer_mode={cfg.runtime.normalizer_mode} differs from perception.normalizer="
+                          f"{cfg.perception.normalizer}: the on-board loop must scale the semantic score as the training "
+                          "images were scaled; make them equal")
 
 
 def plan_generate(cfg: SingerConfig) -> GeneratePlan:
@@ -82,7 +86,7 @@ def plan_generate(cfg: SingerConfig) -> GeneratePlan:
             raise ConfigError(f"queries.targets has an empty query for scene '{t.scene}'")
     tree_in = lambda fan: S.TreeInputs(cfg.planner, cfg.sim.collision_min_opacity, cfg.seed, fan)  # noqa: E731
     traj_in = S.TrajectoryInputs(cfg.planner, cfg.trajectory, cfg.drone, cfg.sim.collision_min_opacity)
-    perc_in = S.PerceiveInputs(cfg.camera, cfg.render, cfg.perception)
+    perc_in = S.perceive_inputs(cfg.camera, cfg.render, cfg.perception, cfg.paths.artifacts)  # checks CLIPSeg weights
     n_branch = cfg.planner.branches.num_branches
     bsz = cfg.runner.branches_per_batch
     batches = [list(range(a, min(n_branch, a + bsz))) for a in range(0, n_branch, bsz)]

@@ -41,6 +41,25 @@ def _encoder(semantics):
         return _ENCODERS[key]
 
 
+_CLIPSEG: dict[tuple[str, str], object] = {}
+
+
+def _clipseg(inputs, device: str):
+    """One loaded CLIPSeg checkpoint per worker process, weights content and device (perception=clipseg):
+    loading it takes seconds and would otherwise repeat for every rollout batch. None for the semantic field."""
+    perception = inputs.perception
+    if perception.backend != "clipseg":
+        return None
+    from singer_core.perception.clipseg import load_clipseg
+
+    dev = "cpu" if perception.clipseg.engine == "onnx" else device  # onnx runs the images; torch only encodes the query
+    key = (inputs.weights_digest, dev)
+    with _ENCODER_LOCK:
+        if key not in _CLIPSEG:
+            _CLIPSEG[key] = load_clipseg(perception.clipseg.weights, dev, inputs.weights_digest)
+        return _CLIPSEG[key]
+
+
 @task(name="scene build", cache_key_fn=_cached_when_done("scene", lambda p: S.scene_key(p["spec"])))
 def scene_task(artifacts: str, spec) -> dict:
     return S.run_scene(StageStore(artifacts), spec)
@@ -73,7 +92,10 @@ def rollouts_task(artifacts: str, scene: str, trajectories: str, inputs, branche
     "perceive", lambda p: S.perceive_key(p["scene"], p["centroid"], p["rollouts"], p["inputs"])))
 def perceive_task(artifacts: str, scene: str, centroid: str, rollouts: str, inputs, device: str,
                   threads: int = 1) -> dict:
-    return S.run_perceive(StageStore(artifacts), scene, centroid, rollouts, inputs, device, threads)
+    store = StageStore(artifacts)
+    done = store.done("perceive", S.perceive_key(scene, centroid, rollouts, inputs))
+    return S.run_perceive(store, scene, centroid, rollouts, inputs, device, threads,
+                          clipseg=None if done else _clipseg(inputs, device))
 
 
 @task(name="shard write", cache_key_fn=_cached_when_done(

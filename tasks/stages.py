@@ -22,7 +22,8 @@ from singer_core.control import MPCExpert, MPCParams
 from singer_core.data import DatasetParams, ShardWriter, finalize_dataset
 from singer_core.dynamics import DroneParams
 from singer_core.errors import SingerError
-from singer_core.perception.semantic_field import PerceptionParams, SemanticFieldBackend, perceive_sequences
+from singer_core.perception.factory import make_backend, perceive_sequences, render_camera
+from singer_core.perception.semantic_field import PerceptionParams
 from singer_core.planning import RRTStar, RRTStarParams, TrajectoryParams, Tree, extract_branches, shape_trajectory
 from singer_core.planning.trajectory import Trajectory
 from singer_core.render import RenderParams, make_renderer
@@ -271,13 +272,51 @@ def run_rollouts(store: StageStore, scene: str, trajectories: str, r: RolloutInp
 # --- render + perceive (per rollout batch) --------------------------------------------------------
 @dataclass(frozen=True)
 class PerceiveInputs:
+    """weights_digest / onnx_digest: content digests of the CLIPSeg checkpoint folder and of its ONNX export
+    (engine=onnx), filled by `perceive_inputs`; the key follows them, not the folders' paths."""
+
     camera: CameraParams
     render: RenderParams
     perception: PerceptionParams
+    weights_digest: str = ""
+    onnx_digest: str = ""
+
+
+def clipseg_onnx_path(perception: PerceptionParams, artifacts: str | Path) -> Path:
+    """perception.clipseg.onnx, or <artifacts>/perception/clipseg.onnx when it is empty."""
+    path = perception.clipseg.onnx if perception.clipseg else ""
+    return Path(path) if path else Path(artifacts) / "perception" / "clipseg.onnx"
+
+
+def perceive_inputs(camera: CameraParams, render: RenderParams, perception: PerceptionParams,
+                    artifacts: str | Path) -> PerceiveInputs:
+    """The perceive stage's inputs. For CLIPSeg this checks the weights folder (and the ONNX export for
+    engine=onnx) before any work and fingerprints their content once per plan."""
+    if perception.backend != "clipseg":
+        return PerceiveInputs(camera, render, perception)
+    from singer_core.perception.clipseg import check_onnx, check_weights, file_digest, folder_digest
+
+    c = perception.clipseg
+    digest = folder_digest(check_weights(c.weights))
+    onnx_digest = ""
+    if c.engine == "onnx":
+        onnx = clipseg_onnx_path(perception, artifacts)
+        onnx_digest = file_digest(check_onnx(onnx))
+        c = dataclasses.replace(c, onnx=str(onnx))
+    return PerceiveInputs(camera, render, dataclasses.replace(perception, clipseg=c), digest, onnx_digest)
 
 
 def _perceive_slice(p: PerceiveInputs) -> dict:
-    return {"camera": p.camera, "render": _drop(p.render, "max_batch"), "perception": _drop(p.perception, "rate_hz")}
+    """Semantic field: camera, render and normaliser. CLIPSeg adds what changes its numbers — the weights'
+    and export's content, engine, score, render scale — and leaves out where files live and batch sizes."""
+    perception = _drop(p.perception, "rate_hz", "clipseg")
+    if p.perception.backend == "clipseg":
+        c = p.perception.clipseg
+        what = {"engine": c.engine, "score": c.score, "render_scale": c.render_scale, "weights_digest": p.weights_digest}
+        if c.engine == "onnx":
+            what |= {"onnx_dtype": c.onnx_dtype, "onnx_digest": p.onnx_digest}
+        perception["clipseg"] = what
+    return {"camera": p.camera, "render": _drop(p.render, "max_batch"), "perception": perception}
 
 
 def perceive_key(scene: str, centroid: str, rollouts: str, p: PerceiveInputs) -> str:
@@ -286,9 +325,11 @@ def perceive_key(scene: str, centroid: str, rollouts: str, p: PerceiveInputs) ->
 
 
 def run_perceive(store: StageStore, scene: str, centroid: str, rollouts: str, p: PerceiveInputs,
-                 device: str = "cpu", threads: int | None = None) -> dict:
+                 device: str = "cpu", threads: int | None = None, clipseg=None) -> dict:
     """threads: torch CPU threads while rendering (runner.threads_per_worker): more threads than free
-    cores makes CPU splatting 10-50x slower, so workers pin it."""
+    cores makes CPU splatting 10-50x slower, so workers pin it. clipseg: a loaded `CLIPSeg` checkpoint to
+    reuse across batches (perception=clipseg); otherwise it is loaded here. CLIPSeg frames are RGB renders
+    at `render_camera`'s resolution; the semantic field renders the query's similarity channel."""
     up = {"scene": scene, "centroid": centroid, "rollouts": rollouts}
     key = perceive_key(scene, centroid, rollouts, p)
     if store.done("perceive", key):
@@ -301,8 +342,10 @@ def run_perceive(store: StageStore, scene: str, centroid: str, rollouts: str, p:
             states = z["states"].astype(np.float64)
         if threads:
             torch.set_num_threads(threads)
-        renderer = make_renderer(sc, p.camera, p.render, device)
-        backend = SemanticFieldBackend(p.perception)
+        renderer = make_renderer(sc, render_camera(p.perception, p.camera), p.render, device)
+        query = json.loads((store.path("centroid", centroid) / "centroid.json").read_text())["query"]
+        backend = make_backend(p.perception, query, (p.camera.height, p.camera.width), device, clipseg=clipseg,
+                               weights_digest=p.weights_digest)
         sim = torch.as_tensor(scores, dtype=torch.float32, device=renderer_device(renderer, device))
         if len(states):
             images, semantic = perceive_sequences(backend, renderer, p.camera, states, sim)
