@@ -295,6 +295,20 @@ def serve(overrides: Overrides = None) -> None:
     pipeline_flow.serve(name="singer", parameters={"overrides": list(overrides or [])})
 
 
+perception_app = typer.Typer(no_args_is_help=True, help="Perception backends: CLIPSeg ONNX export (flows/perception.py).")
+app.add_typer(perception_app, name="perception")
+
+
+@perception_app.command("export")
+@cli_errors
+def perception_export(overrides: Overrides = None) -> None:
+    """Export CLIPSeg (perception.clipseg.weights) to ONNX with dynamic batch; write the model and a parity report."""
+    from flows.perception import export_clipseg
+
+    for key, value in export_clipseg(list(overrides or [])).items():
+        typer.echo(f"{key}: {value}")
+
+
 def main() -> None:
     """Console-script entry point."""
     try:
