@@ -36,15 +36,21 @@ def start_servers(artifacts: str | os.PathLike, host: str, prefect_port: int, ml
     logs.mkdir(parents=True, exist_ok=True)
     env = {**os.environ}
     env.pop("PREFECT_API_URL", None)
+    # The UI is a single-page app that calls the API at PREFECT_UI_API_URL, which defaults to port 4200
+    # whatever --port says: point it at this server.
+    p_env = {**env, "PREFECT_UI_ENABLED": "true", "PREFECT_UI_API_URL": f"http://{host}:{prefect_port}/api",
+             "PREFECT_SERVER_API_HOST": host, "PREFECT_SERVER_API_PORT": str(prefect_port)}
+    # MLflow 3 starts a pool of GenAI job runners (LLM judges) beside the UI; nothing here uses them.
+    m_env = {"MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false", **env}
     p_log, m_log = logs / "prefect-server.log", logs / "mlflow-ui.log"
     prefect = subprocess.Popen(
         [sys.executable, "-m", "prefect", "server", "start", "--host", host, "--port", str(prefect_port)],
-        env=env, stdout=open(p_log, "w"), stderr=subprocess.STDOUT, start_new_session=True)
+        env=p_env, stdout=open(p_log, "w"), stderr=subprocess.STDOUT, start_new_session=True)
     (root / "mlruns").mkdir(exist_ok=True)
     mlflow = subprocess.Popen(
         [sys.executable, "-m", "mlflow", "ui", "--backend-store-uri", os.environ["MLFLOW_TRACKING_URI"],
          "--default-artifact-root", str(root / "mlruns"), "--host", host, "--port", str(mlflow_port), "--workers", "1"],
-        env=env, stdout=open(m_log, "w"), stderr=subprocess.STDOUT, start_new_session=True)
+        env=m_env, stdout=open(m_log, "w"), stderr=subprocess.STDOUT, start_new_session=True)
     info = {"prefect_api": f"http://{host}:{prefect_port}/api", "prefect_ui": f"http://{host}:{prefect_port}",
             "mlflow_ui": f"http://{host}:{mlflow_port}", "pids": {"prefect": prefect.pid, "mlflow": mlflow.pid}}
     try:
@@ -58,6 +64,7 @@ def start_servers(artifacts: str | os.PathLike, host: str, prefect_port: int, ml
 
 
 def stop(info: dict) -> None:
+    """SIGTERM both servers' process groups (each server has helper processes)."""
     for pid in info["pids"].values():
         try:
             os.killpg(pid, signal.SIGTERM)
@@ -66,7 +73,12 @@ def stop(info: dict) -> None:
 
 
 def serve_forever(artifacts: str | os.PathLike, info: dict) -> None:
-    """Block until Ctrl-C, then stop both servers and forget them."""
+    """Block until Ctrl-C or SIGTERM, then stop both servers and forget them."""
+
+    def _terminate(_sig: int, _frame: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, _terminate)
     try:
         while True:
             time.sleep(1)
