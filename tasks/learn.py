@@ -15,7 +15,7 @@ from tasks.faults import fault_point
 from tasks.store import StageStore, stage_key
 
 VERSIONS = {"train_history": "1", "train_command": "1", "onnx": "1"}
-EXPERIMENT = "singer"  # default; `tracking.experiment` reaches the tasks as SINGER_MLFLOW_EXPERIMENT
+EXPERIMENT = "singer"  # default when neither the config's tracking.experiment nor SINGER_MLFLOW_EXPERIMENT names one
 
 
 def flat_params(d: dict, prefix: str = "") -> dict[str, str]:
@@ -31,16 +31,27 @@ def flat_params(d: dict, prefix: str = "") -> dict[str, str]:
 
 
 def _mlflow_run(name: str, resolved: dict, tags: dict):
+    """Start the MLflow run `name` (the stage) in the store and experiment of the run's own config.
+
+    The config travels with the task, the environment of the process it lands in may not (a Dask worker
+    on another machine, a run triggered on `singer serve`): experiment from `tracking.experiment`; store
+    from `tracking.uri`, else the process's MLFLOW_TRACKING_URI, else sqlite under `paths.artifacts`.
+    """
     import os
 
     import mlflow
 
-    name = os.environ.get("SINGER_MLFLOW_EXPERIMENT", EXPERIMENT)
-    if mlflow.get_experiment_by_name(name) is None:
+    tracking, root = resolved.get("tracking") or {}, Path((resolved.get("paths") or {}).get("artifacts") or ".")
+    if tracking.get("uri"):
+        mlflow.set_tracking_uri(tracking["uri"])
+    elif "MLFLOW_TRACKING_URI" not in os.environ:
+        mlflow.set_tracking_uri(f"sqlite:///{root.resolve() / 'mlflow.db'}")
+    experiment = tracking.get("experiment") or os.environ.get("SINGER_MLFLOW_EXPERIMENT", EXPERIMENT)
+    if mlflow.get_experiment_by_name(experiment) is None:
         # Without an explicit location MLflow puts artifacts in ./mlruns of whatever the working directory is.
-        root = os.environ.get("SINGER_MLFLOW_ARTIFACTS")
-        mlflow.create_experiment(name, artifact_location=Path(root).resolve().as_uri() if root else None)
-    mlflow.set_experiment(name)
+        artifacts = Path(os.environ.get("SINGER_MLFLOW_ARTIFACTS") or root / "mlruns")
+        mlflow.create_experiment(experiment, artifact_location=artifacts.resolve().as_uri())
+    mlflow.set_experiment(experiment)
     run = mlflow.start_run(run_name=name, tags=tags)
     params = flat_params(resolved)
     items = list(params.items())
