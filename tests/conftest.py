@@ -79,3 +79,18 @@ def prefect_server():
             os.environ.pop(k, None)
         else:
             os.environ[k] = v
+
+
+@pytest.fixture(scope="session")
+def smoke_pipeline(prefect_server, tmp_path_factory):
+    """One uninterrupted smoke-preset pipeline from an empty artifacts root, run once per session in this
+    process: (artifacts root, summary). The pipeline test checks it and reruns on top of it; the fault
+    tests compare their interrupted runs with it (its MLflow store is the process's default afterwards)."""
+    from flows.env import configure
+
+    art = tmp_path_factory.mktemp("pipeline")
+    os.environ.pop("MLFLOW_TRACKING_URI", None)
+    configure(art)  # the MLflow sqlite store of this artifacts root
+    from flows.learn import pipeline_flow
+
+    return art, pipeline_flow(["experiment=smoke", f"paths.artifacts={art}"])

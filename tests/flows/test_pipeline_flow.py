@@ -8,23 +8,16 @@ SMOKE = ["experiment=smoke"]
 
 
 @pytest.fixture(scope="module")
-def pipeline(prefect_server, tmp_path_factory):
-    import os
-
-    from flows.env import configure
-
-    art = tmp_path_factory.mktemp("pipeline")
-    os.environ.pop("MLFLOW_TRACKING_URI", None)
-    configure(art)  # the MLflow sqlite store of this artifacts root
+def pipeline(smoke_pipeline):
     from flows.learn import pipeline_flow
 
-    return pipeline_flow, art
+    art, first = smoke_pipeline  # the session's first smoke pipeline (tests/conftest.py), shared with test_faults
+    return pipeline_flow, art, first
 
 
 def test_training_change_reruns_only_training_export_and_evaluation(pipeline):
-    flow, art = pipeline
+    flow, art, first = pipeline
     ov = SMOKE + [f"paths.artifacts={art}"]
-    first = flow(ov)
     assert not any(d["cached"] for d in first["learn"].values()) and not first["evaluate"]["cached"]
     assert first["learn"]["onnx"]["max_abs_diff"] <= 1e-4
     assert first["evaluate"]["trials"] == 4  # 2 trials x (policy, baseline)
