@@ -32,7 +32,8 @@ from scipy.spatial import cKDTree
 from singer_core.dynamics import DroneParams
 from singer_core.errors import ConfigError, SingerError
 from singer_core.geometry import quat_from_euler, yaw_of
-from singer_core.perception.semantic_field import PerceptionParams, SemanticFieldBackend
+from singer_core.perception.factory import make_backend, render_camera
+from singer_core.perception.semantic_field import PerceptionParams
 from singer_core.render import RenderOutput, make_renderer
 from singer_core.render.base import Renderer
 from singer_core.render.camera import CameraParams
@@ -294,11 +295,13 @@ def observation(x: np.ndarray, t: float, semantic: np.ndarray, image: np.ndarray
 
 
 # --- the loop -----------------------------------------------------------------------------------------
-def _render_active(sim: Simulator, x: np.ndarray, channels: torch.Tensor, active: np.ndarray) -> RenderOutput:
-    """Render only the flights still running; finished ones get black frames (same batch layout)."""
+def _render_active(sim: Simulator, x: np.ndarray, channels: torch.Tensor | None, active: np.ndarray,
+                   renderer: Renderer | None = None) -> RenderOutput:
+    """Render only the flights still running; finished ones get black frames (same batch layout).
+    renderer: another view of the same camera mount (CLIPSeg's RGB at its render scale); default the simulator's."""
     idx = np.flatnonzero(active)
     poses = torch.as_tensor(sim.camera.world_from_camera(x[idx, :3], x[idx, 6:10]), dtype=torch.float32)
-    sub = sim.renderer.render(poses, channels)
+    sub = (renderer or sim.renderer).render(poses, channels)
     if len(idx) == len(x):
         return sub
     b = len(x)
@@ -308,18 +311,26 @@ def _render_active(sim: Simulator, x: np.ndarray, channels: torch.Tensor, active
         out[torch.as_tensor(idx, device=a.device)] = a
         return out
 
-    return RenderOutput(rgb=full(sub.rgb), depth=full(sub.depth), alpha=full(sub.alpha), channels=full(sub.channels))
+    return RenderOutput(rgb=full(sub.rgb), depth=full(sub.depth), alpha=full(sub.alpha),
+                        channels=None if sub.channels is None else full(sub.channels))
 
 
 def fly_trials(controller: Controller, task: EvalTask, setup: FlightSetup, params: EvalParams, x0: np.ndarray,
                theta: np.ndarray, *, name: str = "controller", split: str = "", first_trial: int = 0,
-               record_video: int = 0, renderer: Renderer | None = None) -> list[TrialResult]:
-    """Fly B trials in lockstep from x0 [B, 10] with θ [B, 2]; keep frames of the first record_video."""
+               record_video: int = 0, renderer: Renderer | None = None, backend: Any = None,
+               rgb_renderer: Renderer | None = None) -> list[TrialResult]:
+    """Fly B trials in lockstep from x0 [B, 10] with θ [B, 2]; keep frames of the first record_video.
+
+    backend: the perception backend for task.query (default: `make_backend(setup.perception, ...)`);
+    rgb_renderer: for a backend that reads RGB (CLIPSeg), the scene at `render_camera`'s resolution.
+    """
     x0 = np.atleast_2d(np.asarray(x0, dtype=np.float64))
     b, drone = x0.shape[0], setup.drone
     renderer = renderer or make_renderer(task.scene, setup.camera, setup.render, setup.device)
     sim = Simulator(task.scene, drone, setup.camera, setup.sim, renderer=renderer, target=task.target)
-    backend = SemanticFieldBackend(setup.perception)
+    backend = backend or make_backend(setup.perception, task.query, (setup.camera.height, setup.camera.width), setup.device)
+    if backend.inputs == "rgb" and rgb_renderer is None:
+        rgb_renderer = make_renderer(task.scene, render_camera(setup.perception, setup.camera), setup.render, setup.device)
     channels = torch.as_tensor(np.asarray(task.similarity, np.float32)[:, None], device=setup.device)
     steps = max(1, int(round(params.duration_s * drone.control_hz)))
     still_steps = max(1, int(round(params.still_time_s * drone.control_hz)))
@@ -345,7 +356,8 @@ def fly_trials(controller: Controller, task: EvalTask, setup: FlightSetup, param
         if not active.any():
             break
         frames = _render_active(sim, state.x, channels, active)
-        pstate, images, raw = backend.perceive(pstate, frames)
+        seen = frames if backend.inputs == "channels" else _render_active(sim, state.x, None, active, rgb_renderer)
+        pstate, images, raw = backend.perceive(pstate, seen)
         cstate, u = controller.act(cstate, observation(state.x, k * drone.dt, raw, images))
         u = np.asarray(u, dtype=np.float64)
         if u.shape != (b, 4) or not np.isfinite(u[active]).all():
@@ -408,6 +420,13 @@ def evaluate(controllers: Mapping[str, Controller], splits: Mapping[str, Sequenc
         raise EvaluationError("evaluate got no splits; pass {split name: [EvalTask, ...]}")
     results: list[TrialResult] = []
     renderers: dict[int, Renderer] = {}
+    rgb_renderers: dict[int, Renderer] = {}
+    clipseg = None
+    if setup.perception.backend == "clipseg":  # load the checkpoint once for every target and controller
+        from singer_core.perception.clipseg import load_clipseg
+
+        c = setup.perception.clipseg
+        clipseg = load_clipseg(c.weights, "cpu" if c.engine == "onnx" else setup.device)
     for s_idx, (split, tasks) in enumerate(splits.items()):
         if not tasks:
             raise EvaluationError(f"split '{split}' has no targets; list at least one {{scene, query}} in eval.splits")
@@ -422,6 +441,11 @@ def evaluate(controllers: Mapping[str, Controller], splits: Mapping[str, Sequenc
             if id(task.scene) not in renderers:  # one renderer per scene, shared by its targets
                 renderers[id(task.scene)] = make_renderer(task.scene, setup.camera, setup.render, setup.device)
             renderer = renderers[id(task.scene)]
+            backend = make_backend(setup.perception, task.query, (setup.camera.height, setup.camera.width), setup.device,
+                                   clipseg=clipseg)
+            if backend.inputs == "rgb" and id(task.scene) not in rgb_renderers:
+                rgb_renderers[id(task.scene)] = make_renderer(task.scene, render_camera(setup.perception, setup.camera),
+                                                              setup.render, setup.device)
             for name, ctrl in controllers.items():
                 for a in range(0, n, params.batch_size):
                     c = slice(a, min(n, a + params.batch_size))
@@ -430,6 +454,7 @@ def evaluate(controllers: Mapping[str, Controller], splits: Mapping[str, Sequenc
                         progress(f"{split}: {name} on '{task.query}' ({task.scene.name}) trials {trial0 + a}-"
                                  f"{trial0 + c.stop - 1}")
                     results += fly_trials(ctrl, task, setup, params, x0[c], theta[c], name=name, split=split,
-                                          first_trial=trial0 + a, record_video=video, renderer=renderer)
+                                          first_trial=trial0 + a, record_video=video, renderer=renderer, backend=backend,
+                                          rgb_renderer=rgb_renderers.get(id(task.scene)))
             trial0 += n
     return results

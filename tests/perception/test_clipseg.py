@@ -322,3 +322,40 @@ def test_perceive_stage_renders_rgb_for_clipseg_and_writes_policy_images(weights
         state, step, _ = backend.perceive(state, RenderOutput(rgb=frames_rgb.reshape(3, 4, 24, 32, 3)[:, k],
                                                               depth=frames_rgb[:3, ..., 0], alpha=frames_rgb[:3, ..., 0]))
         assert np.array_equal(step, images[:, k])
+
+
+def test_closed_loop_evaluation_perceives_with_clipseg_on_rgb(weights, model):
+    """perception=clipseg flies with the images it was trained on: CLIPSeg of the RGB view at render scale."""
+    from singer_core.dynamics import DroneParams
+    from singer_core.evaluation.closed_loop import EvalParams, EvalSplit, EvalTarget, EvalTask, FlightSetup, fly_trials
+    from singer_core.sim import SimParams
+    from singer_core.sim.rollouts import RandomizationParams
+
+    drone = DroneParams(mass=1.144, k_th=1.144 * 9.81 / 0.41, gravity=9.81, thrust_min=0.0, thrust_max=1.0,
+                        omega_max=[5.0, 5.0, 5.0], radius=0.2, physics_hz=100, control_hz=20)
+    cam, p = CameraParams(16, 12, 80.0, 0.05, 50.0), params(weights)
+    setup = FlightSetup(drone, cam, RenderParams(), SimParams(0.3, 2.0, 1.0), p,
+                        RandomizationParams([1.0, 1.0], [1.0, 1.0], 0.0, 0.0, 0.0, 0.0, 1))
+    scene = box_scene()
+    task = EvalTask(scene, QUERY, np.array([2.0, 0.0, -1.0]), np.zeros(scene.num_gaussians, np.float32))  # no field
+    seen: list[dict] = []
+
+    class Hover:
+        def reset(self, batch):
+            return None
+
+        def act(self, state, obs):
+            seen.append({k: np.copy(v) for k, v in obs.items()})
+            return state, np.tile([drone.hover_thrust, 0.0, 0.0, 0.0], (len(obs["t"]), 1))
+
+    x0 = rollout_states(2, 1)[:, 0]
+    backend = make_backend(p, QUERY, (12, 16), clipseg=model)
+    eval_params = EvalParams(splits=[EvalSplit("easy", [EvalTarget("box", QUERY)])], duration_s=0.1, video_trials=0)
+    fly_trials(Hover(), task, setup, eval_params, x0, np.tile([drone.mass, drone.k_th], (2, 1)), backend=backend)
+    rgb = make_renderer(scene, render_camera(p, cam), RenderParams(), "cpu").render(
+        torch.as_tensor(cam.world_from_camera(x0[:, :3], x0[:, 6:10]), dtype=torch.float32))
+    assert rgb.rgb.shape == (2, 24, 32, 3)
+    state, images, raw = backend.perceive(backend.reset(2), rgb)
+    assert len(seen) == 2 and np.abs(raw).max() > 0  # the semantic field here is all zeros; CLIPSeg's logits are not
+    np.testing.assert_allclose(seen[0]["semantic"], raw, rtol=1e-5, atol=1e-5)
+    assert np.array_equal(seen[0]["image"], images)
