@@ -107,7 +107,16 @@ def test_attitude_matches_thrust_direction(traj: Trajectory, drone: DroneParams)
     assert np.all(np.sum(traj.quat[1:] * traj.quat[:-1], axis=1) > 0)  # sign-continuous
 
 
-def test_yaw_starts_along_path_and_ends_on_centroid(traj: Trajectory) -> None:
+def test_default_yaw_looks_at_the_centroid_all_along(traj: Trajectory, params: TrajectoryParams) -> None:
+    """The shipped default (blend 0..0): every frame of the expert's flight shows the object, as the policy needs."""
+    assert params.yaw_blend_start == params.yaw_blend_end == 0.0
+    to_obj = CENTROID[None, :2] - traj.position[:, :2]
+    assert np.abs(wrap(traj.yaw - np.arctan2(to_obj[:, 1], to_obj[:, 0]))).max() < 1e-6
+    assert np.abs(np.diff(traj.yaw)).max() < 0.1
+
+
+def test_yaw_starts_along_path_and_ends_on_centroid(params: TrajectoryParams, drone: DroneParams) -> None:
+    traj = shape_trajectory(PATH, CENTROID, dataclasses.replace(params, yaw_blend_start=0.2, yaw_blend_end=0.7), drone)
     heading = np.arctan2(*(traj.position[3] - traj.position[0])[[1, 0]])
     assert abs(wrap(traj.yaw[0] - heading)) < 0.05
     to_obj = CENTROID[:2] - traj.position[-1, :2]
@@ -117,6 +126,7 @@ def test_yaw_starts_along_path_and_ends_on_centroid(traj: Trajectory) -> None:
 
 def test_object_behind_start_turns_smoothly(params: TrajectoryParams, drone: DroneParams) -> None:
     line = np.array([[0.0, 0.0, -1.0], [4.0, 0.0, -1.0]])
+    params = dataclasses.replace(params, yaw_blend_start=0.2, yaw_blend_end=0.7)
     tr = shape_trajectory(line, np.array([2.0, -0.5, -1.0]), params, drone)  # passed on the way: ends behind
     to_obj = np.array([2.0, -0.5]) - tr.position[-1, :2]
     assert abs(wrap(tr.yaw[-1] - np.arctan2(to_obj[1], to_obj[0]))) < 1e-6
