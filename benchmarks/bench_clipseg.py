@@ -32,7 +32,9 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 
-from singer_core.perception.clipseg import CLIPSeg, CLIPSegOnnx, PixelSpec, export_onnx, preprocess
+from singer_core.perception.clipseg import CLIPSeg
+from singer_core.perception.clipseg_onnx import CLIPSegOnnx, export_onnx
+from singer_core.perception.clipseg_preprocess import PixelSpec, preprocess
 
 # CIDAS/clipseg-rd64-refined: config.json (vision patch 16, complex transposed conv) + preprocessor_config.json
 RD64_REFINED = dict(extract_layers=[3, 6, 9], reduce_dim=64, projection_dim=512, decoder_num_attention_heads=4,
@@ -96,6 +98,13 @@ def e2e(engine, frames: torch.Tensor, emb: torch.Tensor) -> torch.Tensor:
     return F.interpolate(logits[:, None], size=POLICY_HW, mode="bilinear", align_corners=False, antialias=True)[:, 0]
 
 
+def _version(module: str) -> str | None:
+    try:
+        return __import__(module).__version__
+    except ImportError:
+        return None
+
+
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--batches", default="1,8,32,64", help="comma-separated batch sizes")
@@ -120,17 +129,23 @@ def main(argv: list[str] | None = None) -> dict:
     device = torch.device(args.device)
     dtype = "float16" if device.type == "cuda" else "float32"
 
-    model = build(arch, args.device, dtype, "sdpa")
-    reference = build(arch, args.device, dtype, "sdpa")  # same seed, same weights: transformers' own forward
-    rows: dict[str, dict[int, float]] = {"torch_hf": {}, "torch": {}, "onnxruntime": {}}
-    if not args.no_e2e:
-        rows |= {"torch_e2e": {}, "onnxruntime_e2e": {}}
-    parity = {}
+    model = build(arch, args.device, dtype, "sdpa")  # model.model: transformers' module, sharing model.net's weights
+    rows: dict[str, dict[int, float]] = {"torch_hf": {}, "torch": {}}
+    parity, session, export_s, onnx_bytes, skipped = {}, None, None, None, ""
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        path = export_onnx(model, Path(tmp) / "clipseg.onnx", dtype, opset=17)
-        export_s = time.perf_counter() - t0
-        session = CLIPSegOnnx(path, args.device, threads=args.threads)
+        try:
+            path = export_onnx(model, Path(tmp) / "clipseg.onnx", dtype, opset=17)
+            session = CLIPSegOnnx(path, args.device, threads=args.threads)
+            export_s, onnx_bytes = round(time.perf_counter() - t0, 2), path.stat().st_size
+            rows["onnxruntime"] = {}
+        except (ImportError, RuntimeError) as e:  # no `onnx` (torch.onnx.export needs it) or no onnxruntime
+            skipped = f"onnxruntime rows skipped: {type(e).__name__}: {e} (pip install onnx onnxruntime-gpu)"
+            print(skipped, file=sys.stderr)
+        if not args.no_e2e:
+            rows["torch_e2e"] = {}
+            if session is not None:
+                rows["onnxruntime_e2e"] = {}
         gen = torch.Generator(device="cpu").manual_seed(0)
         for b in batches:
             pv = torch.randn(b, 3, 352, 352, generator=gen).to(device)
@@ -138,26 +153,27 @@ def main(argv: list[str] | None = None) -> dict:
             frames = torch.randint(0, 256, (b, *FRAME_HW, 3), dtype=torch.uint8, generator=gen).to(device)
             run = dict(warmup=args.warmup, iters=args.iters, repeats=args.repeats)
             with torch.inference_mode():
-                rows["torch_hf"][b] = throughput(hf_forward, (reference, pv, emb), b, device, **run)
+                rows["torch_hf"][b] = throughput(hf_forward, (model, pv, emb), b, device, **run)
                 rows["torch"][b] = throughput(model.logits, (pv, emb), b, device, **run)
-                rows["onnxruntime"][b] = throughput(session.logits, (pv, emb), b, device, **run)
+                if session is not None:
+                    rows["onnxruntime"][b] = throughput(session.logits, (pv, emb), b, device, **run)
                 if not args.no_e2e:
                     rows["torch_e2e"][b] = throughput(e2e, (model, frames, emb), b, device, **run)
-                    rows["onnxruntime_e2e"][b] = throughput(e2e, (session, frames, emb), b, device, **run)
-                if b in (batches[0], batches[-1]):
+                    if session is not None:
+                        rows["onnxruntime_e2e"][b] = throughput(e2e, (session, frames, emb), b, device, **run)
+                if session is not None and b in (batches[0], batches[-1]):
                     ref, got = model.logits(pv, emb), session.logits(pv, emb).to(device)
                     parity[b] = {"max_abs_diff": float((got - ref).abs().max()), "max_abs_logit": float(ref.abs().max())}
             print(f"batch {b:>3}: " + "  ".join(f"{k} {v[b]:,.0f}/s" for k, v in rows.items()), file=sys.stderr, flush=True)
-        onnx_bytes = path.stat().st_size
 
     result = {
         "architecture": "small (--cpu-small)" if args.cpu_small else "CIDAS/clipseg-rd64-refined (random init)",
         "input": [352, 352], "frame_hw": list(FRAME_HW), "policy_hw": list(POLICY_HW), "device": str(device),
         "device_name": torch.cuda.get_device_name(device) if device.type == "cuda" else platform.processor() or "cpu",
-        "torch_dtype": dtype, "onnx_dtype": dtype, "providers": session.providers, "threads": torch.get_num_threads(),
-        "versions": {"torch": torch.__version__, "transformers": __import__("transformers").__version__,
-                     "onnxruntime": __import__("onnxruntime").__version__, "python": platform.python_version()},
-        "iters": args.iters, "repeats": args.repeats, "export_s": round(export_s, 2), "onnx_bytes": onnx_bytes,
+        "torch_dtype": dtype, "onnx_dtype": dtype, "providers": session.providers if session else [],
+        "threads": torch.get_num_threads(), "versions": {"torch": torch.__version__, "python": platform.python_version(),
+                                                        **{m: _version(m) for m in ("transformers", "onnx", "onnxruntime")}},
+        "iters": args.iters, "repeats": args.repeats, "export_s": export_s, "onnx_bytes": onnx_bytes, "skipped": skipped,
         "images_per_s": {k: {str(b): round(v, 1) for b, v in d.items()} for k, d in rows.items()},
         "parity": {str(b): v for b, v in parity.items()},
     }

@@ -16,16 +16,9 @@ from pathlib import Path
 
 from flows.config import load_config
 from singer_core.errors import ConfigError
-from singer_core.perception.clipseg import (
-    CLIPSegError,
-    CLIPSegOnnx,
-    check_weights,
-    export_onnx,
-    file_digest,
-    folder_digest,
-    load_clipseg,
-    onnx_parity,
-)
+from singer_core.perception.clipseg import check_weights, folder_digest, load_clipseg
+from singer_core.perception.clipseg_onnx import CLIPSegOnnx, export_onnx, file_digest, onnx_parity
+from singer_core.perception.clipseg_preprocess import CLIPSegError
 from singer_core.perception.factory import render_camera
 from tasks.stages import clipseg_onnx_path
 

@@ -294,7 +294,8 @@ def perceive_inputs(camera: CameraParams, render: RenderParams, perception: Perc
     engine=onnx) before any work and fingerprints their content once per plan."""
     if perception.backend != "clipseg":
         return PerceiveInputs(camera, render, perception)
-    from singer_core.perception.clipseg import check_onnx, check_weights, file_digest, folder_digest
+    from singer_core.perception.clipseg import check_weights, folder_digest
+    from singer_core.perception.clipseg_onnx import check_onnx, file_digest
 
     c = perception.clipseg
     digest = folder_digest(check_weights(c.weights))

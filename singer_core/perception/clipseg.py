@@ -12,20 +12,18 @@ and turns batches of frames into logits:
 3. logits resized to the policy resolution, then the running normaliser and turbo shared with the
    semantic-field backend (`colormap.heatmap`), so the policy image is the same kind whichever backend made it.
 
-Two engines run step 2: `CLIPSeg` (PyTorch; fp16 on CUDA, fp32 on CPU) and `CLIPSegOnnx` (an onnxruntime
-session of `export_onnx`'s model: inputs pixel_values [B, 3, 352, 352] and conditional_embeddings [B, P],
-output logits [B, 352, 352], dynamic B; CUDA provider when asked for and present, else CPU).
+Two engines run step 2: `CLIPSeg` (PyTorch; fp16 on CUDA, fp32 on CPU) and `clipseg_onnx.CLIPSegOnnx` (an
+onnxruntime session of `export_onnx`'s model, dynamic batch; CUDA provider when asked for and present, else
+CPU). Step 1 lives in `clipseg_preprocess`. On board, `CLIPSegBackend.score(frames)` is the semantic frame
+`PolicyRuntime.observe` takes (it applies the same normaliser); closed-loop evaluation does exactly that.
 """
 
 from __future__ import annotations
 
-import copy
 import hashlib
-import json
 import os
-import time
 import warnings
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -34,22 +32,16 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from singer_core.errors import ConfigError, SingerError, require
+from singer_core.errors import ConfigError, require
+from singer_core.perception.clipseg_onnx import CHECKPOINT, CLIPSegOnnx, _torch_dtype
+from singer_core.perception.clipseg_preprocess import CLIPSegError, PixelSpec, preprocess
 from singer_core.perception.colormap import NormalizerState, RunningNormalizer, heatmap
 from singer_core.render.base import RenderOutput
 
-CHECKPOINT = "CIDAS/clipseg-rd64-refined"
 SCORES = ("logits", "sigmoid")
 ENGINES = ("torch", "onnx")
 ONNX_DTYPES = ("auto", "float32", "float16")
-INPUT_NAMES = ("pixel_values", "conditional_embeddings")
-OUTPUT_NAME = "logits"
 WEIGHTS_KEY = "perception.clipseg.weights"
-_RESAMPLE = {2: "bilinear", 3: "bicubic"}  # PIL codes the processor config uses -> torch modes
-
-
-class CLIPSegError(SingerError):
-    """The CLIPSeg model cannot run or export as asked (bad shapes, failed parity)."""
 
 
 @dataclass(unsafe_hash=True)  # not frozen: OmegaConf makes the Optional node of a frozen dataclass read-only,
@@ -148,135 +140,6 @@ def folder_digest(path: str | os.PathLike[str]) -> str:
     return h.hexdigest()[:20]
 
 
-def file_digest(path: str | os.PathLike[str]) -> str:
-    with open(path, "rb") as fh:
-        return hashlib.file_digest(fh, "sha256").hexdigest()[:20]
-
-
-# --- preprocessing -----------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class PixelSpec:
-    """The processor's image transform, read from the checkpoint (preprocessor_config.json).
-
-    height, width: model input size (352 x 352 for CLIPSeg); resample: "bilinear" | "bicubic";
-    rescale_factor: 1/255; mean, std: [3] per channel (the checkpoint's values, not hard-coded);
-    backend: the processor's resize implementation, "pil" (transformers without torchvision) or "torchvision"
-    """
-
-    height: int
-    width: int
-    resample: str
-    do_resize: bool
-    do_rescale: bool
-    rescale_factor: float
-    do_normalize: bool
-    mean: tuple[float, float, float]
-    std: tuple[float, float, float]
-    backend: str = "pil"
-
-    @classmethod
-    def from_image_processor(cls, ip: Any) -> PixelSpec:
-        size = ip.size if isinstance(ip.size, dict) else dict(ip.size)
-        h, w = size.get("height"), size.get("width")
-        resample = int(ip.resample)
-        if not h or not w or resample not in _RESAMPLE or getattr(ip, "do_center_crop", False):
-            raise ConfigError(f"{WEIGHTS_KEY}: the processor config is not CLIPSeg's (size={size}, resample={resample}, "
-                              f"center crop={getattr(ip, 'do_center_crop', False)}); {how_to_get_weights('<folder>')}")
-        fast = getattr(ip, "backend", "") == "torchvision" or type(ip).__name__.endswith("Fast")
-        mean, std = np.broadcast_to(ip.image_mean, 3), np.broadcast_to(ip.image_std, 3)
-        return cls(int(h), int(w), _RESAMPLE[resample], bool(ip.do_resize), bool(ip.do_rescale), float(ip.rescale_factor),
-                   bool(ip.do_normalize), tuple(float(v) for v in mean), tuple(float(v) for v in std),
-                   "torchvision" if fast else "pil")
-
-    @classmethod
-    def from_dict(cls, d: dict) -> PixelSpec:
-        return cls(**{**d, "mean": tuple(d["mean"]), "std": tuple(d["std"])})
-
-
-_PIL_BITS = 22  # Pillow's fixed-point precision for 8-bit resampling (PRECISION_BITS = 32 - 8 - 2)
-
-
-def _pil_filter(name: str, x: np.ndarray) -> np.ndarray:
-    """Pillow's bilinear (support 1) or bicubic (a = -0.5, support 2) kernel."""
-    x = np.abs(x)
-    if name == "bilinear":
-        return np.clip(1.0 - x, 0.0, None)
-    a = -0.5
-    return np.where(x < 1.0, ((a + 2.0) * x - (a + 3.0)) * x * x + 1.0,
-                    np.where(x < 2.0, (((x - 5.0) * x + 8.0) * x - 4.0) * a, 0.0))
-
-
-def pil_taps(n_in: int, n_out: int, name: str) -> tuple[np.ndarray, np.ndarray]:
-    """Pillow's resampling taps (Resample.c: precompute_coeffs + normalize_coeffs_8bpc): for each output pixel,
-    index [n_out, K] int64 of its input pixels and weight [n_out, K] float64 holding the integer fixed-point
-    coefficient (0 beyond the filter's bounds), so float64 sums reproduce Pillow's integer sums exactly."""
-    support = {"bilinear": 1.0, "bicubic": 2.0}[name]
-    scale = n_in / n_out
-    fs = max(scale, 1.0)
-    k = int(np.ceil(support * fs)) * 2 + 1
-    center = (np.arange(n_out) + 0.5) * scale
-    lo = np.maximum(np.trunc(center - support * fs + 0.5), 0).astype(np.int64)
-    hi = np.minimum(np.trunc(center + support * fs + 0.5), n_in).astype(np.int64)
-    idx = lo[:, None] + np.arange(k)[None, :]
-    inside = idx < hi[:, None]
-    w = np.where(inside, _pil_filter(name, (idx - center[:, None] + 0.5) / fs), 0.0)
-    total = w.sum(axis=1, keepdims=True)
-    w = np.where(total != 0.0, w / np.where(total != 0.0, total, 1.0), w)
-    w = np.where(w < 0, np.trunc(-0.5 + w * (1 << _PIL_BITS)), np.trunc(0.5 + w * (1 << _PIL_BITS)))
-    return np.minimum(idx, n_in - 1), w
-
-
-def _pil_pass(x: torch.Tensor, n_out: int, name: str) -> torch.Tensor:
-    """Resample the last axis of x (float64 8-bit levels) to n_out, rounded and clipped to 8 bits like Pillow."""
-    idx, w = pil_taps(x.shape[-1], n_out, name)
-    idx_t, w_t = torch.from_numpy(idx).to(x.device), torch.from_numpy(w).to(x.device)
-    acc = torch.full((*x.shape[:-1], n_out), float(1 << (_PIL_BITS - 1)), dtype=torch.float64, device=x.device)
-    for j in range(idx.shape[1]):  # K taps (3-5 for CLIPSeg's sizes): K gathers instead of a dense matrix
-        acc += x[..., idx_t[:, j]] * w_t[:, j]
-    return torch.floor(acc / float(1 << _PIL_BITS)).clamp(0.0, 255.0)
-
-
-def _pil_resize(x: torch.Tensor, height: int, width: int, name: str) -> torch.Tensor:
-    """x [B, C, h, w] float64 8-bit levels -> [B, C, height, width], bit-exact with PIL's Image.resize:
-    two separable fixed-point passes, each rounded and clipped to 8 bits, the pass with the smaller
-    intermediate image first (as Pillow orders them)."""
-    h, w = x.shape[-2:]
-    passes = ["h", "v"] if h * width <= height * w else ["v", "h"]
-    for p in passes:
-        if p == "h" and w != width:
-            x = _pil_pass(x, width, name)
-        elif p == "v" and h != height:
-            x = _pil_pass(x.transpose(-1, -2), height, name).transpose(-1, -2)
-    return x
-
-
-def preprocess(rgb: torch.Tensor, spec: PixelSpec) -> torch.Tensor:
-    """rgb [B, H, W, 3] uint8, or float in [0, 1] (quantised to 8 bits, as a saved frame) -> pixel_values
-    [B, 3, spec.height, spec.width] float32 on rgb's device.
-
-    The processor resizes each 8-bit image with PIL and gets 8-bit pixels back, then rescales and
-    normalises. Here the same fixed-point arithmetic runs as two matrix products over the whole batch
-    (bit-exact with PIL); for a torchvision-backed processor, antialiased interpolation and rounding.
-    """
-    require(rgb.ndim == 4 and rgb.shape[-1] == 3, CLIPSegError, f"preprocess expects rgb [B, H, W, 3], got {tuple(rgb.shape)}")
-    x = rgb.to(torch.float64) if rgb.dtype == torch.uint8 else torch.floor(rgb.to(torch.float64).clamp(0.0, 1.0) * 255.0 + 0.5)
-    x = x.permute(0, 3, 1, 2)
-    if spec.do_resize and tuple(x.shape[-2:]) != (spec.height, spec.width):
-        if spec.backend == "pil":
-            x = _pil_resize(x, spec.height, spec.width, spec.resample)
-        else:
-            x = F.interpolate(x, size=(spec.height, spec.width), mode=spec.resample, align_corners=False, antialias=True)
-            x = x.round().clamp(0.0, 255.0)
-    x = x.to(torch.float32)
-    if spec.do_rescale:
-        x = x * spec.rescale_factor
-    if spec.do_normalize:
-        mean = torch.tensor(spec.mean, dtype=x.dtype, device=x.device).view(1, 3, 1, 1)
-        std = torch.tensor(spec.std, dtype=x.dtype, device=x.device).view(1, 3, 1, 1)
-        x = (x - mean) / std
-    return x.contiguous()
-
-
 # --- the network -------------------------------------------------------------------------------------------
 class CLIPSegLogits(nn.Module):
     """pixel_values [B, 3, h, w], conditional_embeddings [B, P] -> logits [B, h, w]; shares the model's weights.
@@ -331,10 +194,6 @@ class CLIPSegLogits(nn.Module):
             out = layer(out, None)
         out = out[:, 1:, :].transpose(1, 2).reshape(b, -1, self.grid, self.grid)
         return self.transposed_convolution(out)[:, 0]
-
-
-def _torch_dtype(name: str) -> torch.dtype:
-    return {"float32": torch.float32, "float16": torch.float16}[name]
 
 
 class CLIPSeg:
@@ -392,148 +251,6 @@ def load_clipseg(weights: str | os.PathLike[str], device: str = "cpu", digest: s
         raise ConfigError("device=cuda but torch sees no CUDA device; use device=cpu or install a CUDA build of torch")
     spec = PixelSpec.from_image_processor(processor.image_processor)
     return CLIPSeg(model, processor.tokenizer, spec, device, digest, dtype)
-
-
-# --- ONNX export and the onnxruntime engine ----------------------------------------------------------------
-def export_onnx(model: CLIPSeg, path: str | os.PathLike[str], dtype: str = "float32", opset: int = 17) -> Path:
-    """Write ``model``'s `CLIPSegLogits` as ONNX (inputs pixel_values, conditional_embeddings; output logits;
-    dynamic batch), with the `PixelSpec` and output size in its metadata so a session needs nothing else.
-
-    dtype: "float32" or "float16" (traced on ``model.device``; half needs CUDA to be checked against torch).
-    The file is written next to its destination and renamed into place.
-    """
-    import onnx
-
-    require(dtype in ("float32", "float16"), ConfigError, f"ONNX dtype must be float32 or float16, got '{dtype}'")
-    if dtype == "float16" and model.device.type != "cuda":
-        raise ConfigError("a float16 ONNX export needs device=cuda (its parity check runs PyTorch fp16 on the GPU); "
-                          "use perception.clipseg.onnx_dtype=float32 on CPU")
-    tdt = _torch_dtype(dtype)
-    net = copy.deepcopy(model.net).to(model.device, tdt).eval()
-    spec = model.spec
-    ex = (torch.zeros(2, 3, spec.height, spec.width, dtype=tdt, device=model.device),
-          torch.zeros(2, model.projection_dim, dtype=tdt, device=model.device))
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-    try:
-        with warnings.catch_warnings(), torch.no_grad():
-            warnings.simplefilter("ignore")  # the TorchScript exporter is deprecated; onnxscript is not a dependency
-            torch.onnx.export(net, ex, str(tmp), input_names=list(INPUT_NAMES), output_names=[OUTPUT_NAME], opset_version=opset,
-                              dynamic_axes={n: {0: "batch"} for n in (*INPUT_NAMES, OUTPUT_NAME)}, dynamo=False)
-        proto = onnx.load(str(tmp))
-        meta = {"singer.pixel_spec": json.dumps(asdict(spec)), "singer.logits_hw": json.dumps([spec.height, spec.width]),
-                "singer.projection_dim": str(model.projection_dim), "singer.dtype": dtype,
-                "singer.weights_digest": model.digest, "singer.checkpoint": CHECKPOINT}
-        for k, v in meta.items():
-            proto.metadata_props.add(key=k, value=v)
-        onnx.checker.check_model(proto)
-        onnx.save(proto, str(tmp))
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return out
-
-
-def check_onnx(path: str | os.PathLike[str]) -> Path:
-    """The exported model file, or ConfigError saying how to make it."""
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"perception.clipseg.onnx: '{p.resolve()}' does not exist; run `singer perception export` first "
-                          "(same overrides) or use perception.clipseg.engine=torch")
-    return p
-
-
-def onnx_providers(device: str) -> list[str]:
-    """CUDA execution provider when ``device`` is cuda and this onnxruntime build has it; else CPU."""
-    import onnxruntime as ort
-
-    if str(device).startswith("cuda") and "CUDAExecutionProvider" in ort.get_available_providers():
-        return ["CUDAExecutionProvider", "CPUExecutionProvider"]
-    return ["CPUExecutionProvider"]
-
-
-class CLIPSegOnnx:
-    """onnxruntime engine with the `CLIPSeg.logits` interface.
-
-    On the CUDA provider, torch CUDA tensors are bound in place (I/O binding): no host round trip for the
-    [B, 3, 352, 352] input or the [B, 352, 352] output. Otherwise numpy in, numpy out.
-    """
-
-    def __init__(self, path: str | os.PathLike[str], device: str = "cpu", threads: int = 0) -> None:
-        import onnxruntime as ort
-
-        p = check_onnx(path)
-        so = ort.SessionOptions()
-        so.log_severity_level = 3
-        if threads:
-            so.intra_op_num_threads = threads
-        self.session = ort.InferenceSession(str(p), so, providers=onnx_providers(device))
-        meta = self.session.get_modelmeta().custom_metadata_map
-        require("singer.pixel_spec" in meta, CLIPSegError,
-                f"{p}: no singer.pixel_spec metadata; export it with `singer perception export`")
-        self.spec = PixelSpec.from_dict(json.loads(meta["singer.pixel_spec"]))
-        self.logits_hw = tuple(json.loads(meta["singer.logits_hw"]))
-        self.projection_dim = int(meta["singer.projection_dim"])
-        self.digest = meta.get("singer.weights_digest", "")
-        half = self.session.get_inputs()[0].type == "tensor(float16)"
-        self.np_dtype = np.float16 if half else np.float32
-        self.torch_dtype = torch.float16 if half else torch.float32
-        self.providers = self.session.get_providers()
-        self.device = torch.device("cuda" if self.providers[0] == "CUDAExecutionProvider" else "cpu")
-
-    def logits(self, pixel_values: torch.Tensor, conditional_embeddings: torch.Tensor) -> torch.Tensor:
-        """pixel_values [B, 3, h, w], conditional_embeddings [B, P] -> logits [B, h, w] float32 (on CUDA when bound there)."""
-        pv = pixel_values.to(self.device, self.torch_dtype).contiguous()
-        ce = conditional_embeddings.to(self.device, self.torch_dtype).contiguous()
-        if self.device.type != "cuda":
-            out = self.session.run([OUTPUT_NAME], {INPUT_NAMES[0]: pv.numpy(), INPUT_NAMES[1]: ce.numpy()})[0]
-            return torch.from_numpy(out).to(torch.float32)
-        out_t = torch.empty((pv.shape[0], *self.logits_hw), dtype=self.torch_dtype, device=self.device)
-        binding = self.session.io_binding()
-        idx = self.device.index or 0
-        for name, t in ((INPUT_NAMES[0], pv), (INPUT_NAMES[1], ce)):
-            binding.bind_input(name, "cuda", idx, self.np_dtype, tuple(t.shape), t.data_ptr())
-        binding.bind_output(OUTPUT_NAME, "cuda", idx, self.np_dtype, tuple(out_t.shape), out_t.data_ptr())
-        torch.cuda.current_stream(self.device).synchronize()  # torch's writes land before onnxruntime's stream reads
-        self.session.run_with_iobinding(binding)
-        return out_t.to(torch.float32)
-
-
-def onnx_parity(model: CLIPSeg, session: CLIPSegOnnx, query: str, batch: int, image_hw: tuple[int, int], seed: int,
-                tol: float) -> dict:
-    """Compare the ONNX engine with PyTorch on random 8-bit frames of size image_hw, at batch 1 and ``batch``.
-
-    Returns the report (max |diff| per batch size, the tolerance, providers, median ms per call); raises
-    CLIPSegError when a difference exceeds ``tol``, after the report has been assembled for the caller.
-    """
-    rng = np.random.default_rng(seed)
-    emb = model.encode_query(query)
-    rows = []
-    for b in sorted({1, int(batch)}):
-        rgb = torch.from_numpy(rng.integers(0, 256, (b, *image_hw, 3), dtype=np.uint8))
-        pv = preprocess(rgb.to(model.device), model.spec)
-        ce = emb.expand(b, -1)
-        ref = model.logits(pv, ce)
-        got = session.logits(pv, ce).to(ref.device)
-        rows.append({"batch": b, "max_abs_diff": float((got - ref).abs().max()), "max_abs_logit": float(ref.abs().max()),
-                     "torch_ms": _median_ms(model.logits, (pv, ce), model.device),
-                     "onnx_ms": _median_ms(session.logits, (pv, ce), model.device)})
-    worst = max(r["max_abs_diff"] for r in rows)
-    return {"query": query, "image_hw": list(image_hw), "dtype": str(session.np_dtype.__name__),
-            "providers": session.providers, "torch_dtype": str(model.dtype).replace("torch.", ""), "device": str(model.device),
-            "batches": rows, "max_abs_diff": worst, "tolerance": tol, "passed": bool(worst <= tol)}
-
-
-def _median_ms(fn, args: tuple, device: torch.device, reps: int = 3) -> float:
-    times = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        fn(*args)
-        if device.type == "cuda":
-            torch.cuda.synchronize(device)
-        times.append(1e3 * (time.perf_counter() - t0))
-    return float(np.median(times))
 
 
 # --- the backend ---------------------------------------------------------------------------------------------

@@ -20,19 +20,9 @@ from typer.testing import CliRunner
 
 from singer_core.errors import ConfigError
 from singer_core.perception import RunningNormalizer, heatmap
-from singer_core.perception.clipseg import (
-    INPUT_NAMES,
-    OUTPUT_NAME,
-    CLIPSegBackend,
-    CLIPSegOnnx,
-    CLIPSegParams,
-    check_weights,
-    export_onnx,
-    load_clipseg,
-    onnx_parity,
-    pil_taps,
-    preprocess,
-)
+from singer_core.perception.clipseg import CLIPSegBackend, CLIPSegParams, check_weights, load_clipseg
+from singer_core.perception.clipseg_onnx import INPUT_NAMES, OUTPUT_NAME, CLIPSegOnnx, export_onnx, onnx_parity
+from singer_core.perception.clipseg_preprocess import pil_taps, preprocess
 from singer_core.perception.factory import make_backend, perceive_sequences, render_camera
 from singer_core.perception.semantic_field import PerceptionParams, SemanticFieldBackend
 from singer_core.render import RenderOutput, RenderParams, make_renderer
