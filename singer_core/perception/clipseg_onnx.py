@@ -89,12 +89,12 @@ def check_onnx(path: str | os.PathLike[str]) -> Path:
     return p
 
 
-def onnx_providers(device: str) -> list[str]:
-    """CUDA execution provider when ``device`` is cuda and this onnxruntime build has it; else CPU."""
+def onnx_providers(device: str) -> list:
+    """CUDA execution provider (on cuda:N's card) when ``device`` is cuda and this onnxruntime build has it; else CPU."""
     import onnxruntime as ort
 
     if str(device).startswith("cuda") and "CUDAExecutionProvider" in ort.get_available_providers():
-        return ["CUDAExecutionProvider", "CPUExecutionProvider"]
+        return [("CUDAExecutionProvider", {"device_id": torch.device(device).index or 0}), "CPUExecutionProvider"]
     return ["CPUExecutionProvider"]
 
 
@@ -125,7 +125,8 @@ class CLIPSegOnnx:
         self.np_dtype = np.float16 if half else np.float32
         self.torch_dtype = torch.float16 if half else torch.float32
         self.providers = self.session.get_providers()
-        self.device = torch.device("cuda" if self.providers[0] == "CUDAExecutionProvider" else "cpu")
+        on_gpu = self.providers[0] == "CUDAExecutionProvider"
+        self.device = torch.device(f"cuda:{torch.device(device).index or 0}" if on_gpu else "cpu")
 
     def logits(self, pixel_values: torch.Tensor, conditional_embeddings: torch.Tensor) -> torch.Tensor:
         """pixel_values [B, 3, h, w], conditional_embeddings [B, P] -> logits [B, h, w] float32 (on CUDA when bound there)."""
