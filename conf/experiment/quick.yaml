@@ -9,12 +9,14 @@ planner:
   branches:
     num_branches: 12
 randomization:
-  rollouts_per_branch: 4
+  rollouts_per_branch: 8
 runner:
   branches_per_batch: 6
 train:
-  epochs_history: 20
-  epochs_command: 25
+  epochs_history: 15
+  epochs_command: 15
+  lr: 1.0e-3             # ~60 Adam steps per epoch here: the paper's 1e-4 is for ~14k steps per epoch
+  vision_input_pool: 2   # 64x36 into the CNN: a quarter of its cost, so more epochs fit in the 10 minutes
   cpu_threads: 1
 eval:
   trials_per_split: 8

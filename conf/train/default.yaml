@@ -14,6 +14,7 @@ cpu_threads: null         # torch threads while training; null = torch default (
 history_steps: 5          # past steps in the history window (15 values each -> 75 inputs)
 history_hidden: [64, 32]  # history encoder MLP widths
 latent_dim: 8             # history latent width
+vision_input_pool: 1      # average-pool the heatmap by this factor before the CNN (2: a quarter of the CNN cost)
 vision_stem: 16           # channels of the stride-2 stem convolution
 vision_fire: [32, 64]     # output channels of each maxpool + 2 fire-module stage
 vision_pool: [3, 4]       # rows, cols of the average-pooled feature grid

@@ -44,6 +44,7 @@ class SVNetConfig:
     history_steps: int = 5
     history_hidden: list[int] = field(default_factory=lambda: [64, 32])
     latent_dim: int = 8
+    vision_input_pool: int = 1
     vision_stem: int = 16
     vision_fire: list[int] = field(default_factory=lambda: [32, 64])
     vision_pool: list[int] = field(default_factory=lambda: [3, 4])
@@ -53,7 +54,8 @@ class SVNetConfig:
     dropout: float = 0.1
 
     def __post_init__(self) -> None:
-        for key in ("image_height", "image_width", "history_steps", "latent_dim", "vision_stem", "vision_dim"):
+        for key in ("image_height", "image_width", "history_steps", "latent_dim", "vision_input_pool", "vision_stem",
+                    "vision_dim"):
             require(getattr(self, key) >= 1, ConfigError, f"train.{key} must be >= 1, got {getattr(self, key)}")
         for key in ("history_hidden", "vision_fire", "vision_hidden", "command_hidden"):
             widths = list(getattr(self, key))
@@ -103,11 +105,16 @@ class Fire(nn.Module):
 
 
 class VisionEncoder(nn.Module):
-    """Heatmap [B, 3, H, W] (normalised) + [altitude, q] [B, 5] -> features [B, vision_dim]."""
+    """Heatmap [B, 3, H, W] (normalised) + [altitude, q] [B, 5] -> features [B, vision_dim].
+
+    Layout: [avg pool vision_input_pool] -> stride-2 stem conv -> per fire stage: maxpool + 2 fire modules.
+    """
 
     def __init__(self, cfg: SVNetConfig) -> None:
         super().__init__()
-        layers: list[nn.Module] = [nn.Conv2d(3, cfg.vision_stem, 3, stride=2, padding=1), nn.ReLU()]
+        # Optional average pool of the heatmap first: a smooth blob loses little, the CNN costs pool^2 less.
+        pool_in = [nn.AvgPool2d(cfg.vision_input_pool)] if cfg.vision_input_pool > 1 else []
+        layers: list[nn.Module] = [*pool_in, nn.Conv2d(3, cfg.vision_stem, 3, stride=2, padding=1), nn.ReLU()]
         c = cfg.vision_stem
         for w in cfg.vision_fire:
             layers += [nn.MaxPool2d(3, stride=2, ceil_mode=True), Fire(c, w), Fire(w, w)]

@@ -68,6 +68,7 @@ class TrainParams:
     history_steps: int = 5
     history_hidden: list[int] = field(default_factory=lambda: [64, 32])
     latent_dim: int = 8
+    vision_input_pool: int = 1
     vision_stem: int = 16
     vision_fire: list[int] = field(default_factory=lambda: [32, 64])
     vision_pool: list[int] = field(default_factory=lambda: [3, 4])
@@ -95,7 +96,8 @@ class TrainParams:
         """The architecture these params ask for on images of the given size."""
         return SVNetConfig(
             image_height=image_height, image_width=image_width, history_steps=self.history_steps,
-            history_hidden=list(self.history_hidden), latent_dim=self.latent_dim, vision_stem=self.vision_stem,
+            history_hidden=list(self.history_hidden), latent_dim=self.latent_dim,
+            vision_input_pool=self.vision_input_pool, vision_stem=self.vision_stem,
             vision_fire=list(self.vision_fire), vision_pool=list(self.vision_pool),
             vision_hidden=list(self.vision_hidden), vision_dim=self.vision_dim,
             command_hidden=list(self.command_hidden), dropout=self.dropout,

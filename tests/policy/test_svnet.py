@@ -124,3 +124,27 @@ def test_config_validation_names_the_key():
         SVNetConfig(dropout=1.0)
     with pytest.raises(ConfigError, match="train.vision_pool"):
         SVNet(SVNetConfig(image_height=8, image_width=8))
+
+
+def test_input_pool_averages_the_heatmap_before_the_cnn(tmp_path):
+    """vision_input_pool=2 equals the unpooled CNN on a 2x2-averaged image; ONNX keeps it; checkpoints check it."""
+    from singer_core.policy import export_onnx, onnx_session
+    from singer_core.policy.svnet import CheckpointError, load_checkpoint, save_checkpoint
+
+    torch.manual_seed(0)
+    pooled = SVNet(SVNetConfig(vision_input_pool=2)).eval()
+    img = torch.rand(3, 3, 72, 128) * 255
+    with torch.no_grad():
+        feats = pooled.vision.cnn(img)
+        ref = pooled.vision.cnn[1:](torch.nn.functional.avg_pool2d(img, 2))
+    assert feats.shape[-2:] == (4, 8)  # 36x64 in: stride-2 stem (18x32), then two 3x3/2 maxpools
+    torch.testing.assert_close(feats, ref)
+    x = {"history": torch.randn(3, 75), "image": img.round().to(torch.uint8), "onboard": torch.randn(3, 8)}
+    sess = onnx_session(export_onnx(pooled, tmp_path / "p.onnx"))
+    with torch.no_grad():
+        u = pooled(**x).numpy()
+    onnx_u = sess.run(["command"], {k: v.numpy() for k, v in x.items()})[0]
+    np.testing.assert_allclose(onnx_u, u, atol=1e-4)
+    ck = save_checkpoint(pooled, tmp_path / "c.pt", "command", {})
+    with pytest.raises(CheckpointError, match="vision_input_pool"):
+        load_checkpoint(ck, expected=SVNetConfig(vision_input_pool=1))
