@@ -63,7 +63,13 @@ def train_flow(overrides: list[str] | None = None, show_progress: bool = False) 
 
 @flow(name="pipeline", log_prints=True)
 def pipeline_flow(overrides: list[str] | None = None, show_progress: bool = False) -> dict:
-    """The whole DAG: generate -> train -> export -> evaluate -> report."""
+    """The whole DAG: generate -> train -> export -> evaluate -> report.
+
+    Args:
+        overrides: Hydra overrides composed over conf/, as on the command line, one per item, e.g.
+            ["experiment=smoke", "train.lr=3e-4", "runner=dask"].
+        show_progress: progress bars on this process's terminal (the CLI's; off for deployments).
+    """
     from flows.evaluate import learn_and_evaluate_keys, submit_evaluate
 
     dcfg = compose_config(overrides)
