@@ -30,6 +30,9 @@ class RandomizationParams:
     attitude_noise_deg: rotation of the start attitude about a random axis, uniform in [0, this]
     time_jitter: s, uniform ± on each evenly spread start time along the branch
     rollouts_per_branch: repetitions (start times) per branch
+    goal_hold_s: s of hovering at the goal appended to each branch when the start times are spread, so
+        the last windows show the expert braking and holding at the object (the reference past its end
+        repeats the hover at the goal); without them a policy never sees how to stop
     thrust_noise, rate_noise: std of Gaussian noise added to the expert's normalized thrust and body
         rates (rad/s) before they are applied, held for one control step. The dataset keeps the clean
         expert command as the label (DART, Laskey et al. 2017): the drone drifts off the reference the
@@ -43,6 +46,7 @@ class RandomizationParams:
     attitude_noise_deg: float
     time_jitter: float
     rollouts_per_branch: int
+    goal_hold_s: float = 0.0
     thrust_noise: float = 0.0
     rate_noise: float = 0.0
 
@@ -51,7 +55,8 @@ class RandomizationParams:
             lo_hi = list(getattr(self, key))
             if len(lo_hi) != 2 or not 0 < lo_hi[0] <= lo_hi[1]:
                 raise ConfigError(f"randomization.{key} must be [lo, hi] with 0 < lo <= hi, got {lo_hi}")
-        for key in ("position_noise", "velocity_noise", "attitude_noise_deg", "time_jitter", "thrust_noise", "rate_noise"):
+        for key in ("position_noise", "velocity_noise", "attitude_noise_deg", "time_jitter", "goal_hold_s", "thrust_noise",
+                    "rate_noise"):
             if getattr(self, key) < 0:
                 raise ConfigError(f"randomization.{key} must be >= 0, got {getattr(self, key)}")
         if self.attitude_noise_deg >= 90:
@@ -141,7 +146,8 @@ def randomized_rollouts(
         rng = np.random.default_rng(np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, int(bid))))
         # A separate stream for command noise: changing the noise leaves starts and θ as they were.
         noise_rng = np.random.default_rng(np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, int(bid), 1)))
-        for rep, t0 in enumerate(start_times(traj.duration, window_s, n_rep, randomization.time_jitter, rng)):
+        span = traj.duration + randomization.goal_hold_s
+        for rep, t0 in enumerate(start_times(span, window_s, n_rep, randomization.time_jitter, rng)):
             theta = drone.theta * np.array([rng.uniform(*randomization.mass_scale), rng.uniform(*randomization.k_th_scale)])
             x0s.append(sample_start(traj, float(t0), randomization, rng))
             if noise_std.any():  # per branch and repetition: independent of batching

@@ -57,11 +57,28 @@ def test_rollouts_are_clean_windows_and_reproducible(setup):
     np.testing.assert_allclose(np.linalg.norm(a.states[..., 6:10], axis=-1), 1.0, atol=1e-5)
     assert len(set(a.rollout_ids.tolist())) == 6
     # Each rollout starts within the perturbation box around the reference at its start time.
-    k0 = np.round(a.start_times / drone.dt).astype(int)
+    k0 = np.minimum(np.round(a.start_times / drone.dt).astype(int), len(free.t) - 1)  # past the end: the hover
     ref = free.x_ref[k0]
     assert np.all(np.abs(a.states[:, 0, :3] - ref[:, :3]) <= 0.4 + 1e-5)
     assert np.all(np.abs(a.states[:, 0, 3:6] - ref[:, 3:6]) <= 0.4 + 1e-5)
-    assert np.all((a.start_times >= 0) & (a.start_times <= free.duration - 2.0 + 1e-9))
+    assert np.all((a.start_times >= 0) & (a.start_times <= free.duration + rp.goal_hold_s - 2.0 + 1e-9))
+
+
+def test_goal_hold_spreads_windows_into_the_hover_at_the_goal(setup):
+    """With goal_hold_s the last windows end past the branch's end, so the data shows the expert stopping."""
+    _, expert, sim, free, _, _ = setup
+    rp = load(RandomizationParams, CONF / "randomization" / "default.yaml")
+    base = dataclasses.replace(rp, rollouts_per_branch=4, time_jitter=0.0, thrust_noise=0.0, rate_noise=0.0)
+    runs = {hold: randomized_rollouts([free], [0], sim, expert, dataclasses.replace(base, goal_hold_s=hold),
+                                      RolloutParams(40, 1.5), np.random.SeedSequence(5, spawn_key=(0,)))
+            for hold in (0.0, 3.0)}
+    assert runs[0.0].start_times.max() <= free.duration - 2.0 + 1e-9
+    last = runs[3.0].start_times.max()
+    assert last > free.duration - 2.0 + 0.5  # the last window ends in the hover
+    # ...where the expert holds the goal: nearly at rest, close to the branch's final point.
+    i = int(np.argmax(runs[3.0].start_times))
+    end = runs[3.0].states[i, -1]
+    assert np.linalg.norm(end[3:6]) < 0.3 and np.linalg.norm(end[:3] - free.position[-1]) < 0.5
 
 
 def test_dart_noise_perturbs_the_flight_but_labels_stay_the_experts(setup):
