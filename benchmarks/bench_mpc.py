@@ -36,12 +36,13 @@ def _load(cls, path: Path):
     return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(cls), OmegaConf.load(path)))
 
 
-def collect_problems(expert: MPCExpert, drone: DroneParams, seed: int = 0) -> list[list[tuple]]:
-    """Closed-loop episodes flown by `expert`: lists of (x, x_ref, u_ref, theta) per control step."""
+def collect_problems(expert: MPCExpert, drone: DroneParams, seed: int = 0, branches: int | None = None) -> list[list[tuple]]:
+    """Closed-loop episodes flown by `expert` over the first `branches` of BRANCHES (all by default): lists of
+    (x, x_ref, u_ref, theta) per control step."""
     rng = np.random.default_rng(seed)
     tp = _load(TrajectoryParams, CONF / "trajectory" / "default.yaml")
     episodes = []
-    for path, centroid in BRANCHES:
+    for path, centroid in BRANCHES[:branches]:
         traj = shape_trajectory(path.astype(float), centroid.astype(float), tp, drone)
         for case in ("nominal", "perturbed", "randomised"):
             x = traj.x_ref[0].copy()
@@ -75,9 +76,23 @@ def replay(expert: MPCExpert, episodes: list[list[tuple]]) -> tuple[np.ndarray, 
     return np.array(times), np.array(inputs), failures
 
 
-def run(horizon_s: float | None = None, codegen: bool = True, cpu: int = 0) -> dict[str, dict[str, float]]:
-    """Benchmark on one core: {solver label: {median_ms, p90_ms, failures, max_du_thrust, max_du_rates}}."""
+def run(
+    horizon_s: float | None = None, codegen: bool = True, cpu: int = 0, branches: int | None = None
+) -> dict[str, dict[str, float]]:
+    """Benchmark on one core: {solver label: {median_ms, p90_ms, failures, max_du_thrust, max_du_rates}}.
+
+    The process is pinned to `cpu` only while it runs (the affinity is restored), so a caller such as
+    `singer bench` keeps all its cores for the suites after this one.
+    """
+    prev = os.sched_getaffinity(0)
     os.sched_setaffinity(0, {cpu})
+    try:
+        return _run_pinned(horizon_s, codegen, branches)
+    finally:
+        os.sched_setaffinity(0, prev)
+
+
+def _run_pinned(horizon_s: float | None, codegen: bool, branches: int | None) -> dict[str, dict[str, float]]:
     drone = _load(DroneParams, CONF / "drone" / "default.yaml")
     base = _load(MPCParams, CONF / "expert" / "mpc.yaml")
     base = dataclasses.replace(base, codegen=False, **({} if horizon_s is None else {"horizon_s": horizon_s}))
@@ -87,7 +102,7 @@ def run(horizon_s: float | None = None, codegen: bool = True, cpu: int = 0) -> d
     experts["ipopt (reference)"] = MPCExpert(dataclasses.replace(base, solver="ipopt"), drone)
     results, inputs = {}, {}
     with threadpool_limits(limits=1):
-        episodes = collect_problems(experts["sqp_hpipm, CasADi VM"], drone)
+        episodes = collect_problems(experts["sqp_hpipm, CasADi VM"], drone, branches=branches)
         for label, expert in experts.items():
             replay(expert, episodes[:1])  # first calls allocate; keep them out of the figures
             times, inputs[label], failures = replay(expert, episodes)

@@ -131,29 +131,42 @@ def run_ompl(params: RRTStarParams, points: np.ndarray, root: np.ndarray, repeat
     return {"time": statistics.median(times), "nodes": statistics.median(nodes), "cost": statistics.median(costs)}
 
 
+def run(iterations: int = RRTStarParams().iterations, repeats: int = 3) -> dict:
+    """Ours (defaults, and step_min=0 for OMPL-style steering) and OMPL on the same world, bounds and iterations.
+
+    Shared by this script and `singer bench planner`: {"points", "iterations", "repeats", "ours", "ours_plain",
+    "straight_bound_m", "ompl"}; "ompl" is a dict of figures or a string saying why OMPL could not run.
+    """
+    points = synthetic_room()
+    default = dataclasses.replace(RRTStarParams(), iterations=iterations)
+    plain = dataclasses.replace(default, step_min=0.0)  # OMPL-style steering, for a like-for-like comparison
+    ours = run_ours(default, points, repeats)
+    ours_plain = run_ours(plain, points, repeats)
+    return {
+        "points": len(points), "iterations": iterations, "repeats": repeats, "ours": ours, "ours_plain": ours_plain,
+        "straight_bound_m": float(np.linalg.norm(QUERY - ours["root"])) - QUERY_TOL,
+        "ompl": run_ompl(plain, points, ours_plain["root"], repeats),
+    }  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--iterations", type=int, default=RRTStarParams().iterations)
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
-    points = synthetic_room()
-    default = dataclasses.replace(RRTStarParams(), iterations=args.iterations)
-    plain = dataclasses.replace(default, step_min=0.0)  # OMPL-style steering, for a like-for-like comparison
+    r = run(args.iterations, args.repeats)
+    ours, ours_plain, ompl = r["ours"], r["ours_plain"], r["ompl"]
     print(
-        f"world: {len(points)} points, room {2 * HALF:.0f} m x {2 * HALF:.0f} m, {len(BOXES)} boxes; "
+        f"world: {r['points']} points, room {2 * HALF:.0f} m x {2 * HALF:.0f} m, {len(BOXES)} boxes; "
         f"{args.iterations} iterations, median of {args.repeats} seeds"
     )
     print(f"{'planner':<34}{'build s':>9}{'nodes':>8}{'best cost m':>13}")
-    ours = run_ours(default, points, args.repeats)
-    ours_plain = run_ours(plain, points, args.repeats)
     print(f"{'singer RRT* (defaults)':<34}{ours['time']:>9.3f}{ours['nodes']:>8.0f}{ours['cost']:>13.3f}")
     print(
         f"{'singer RRT* (step_min=0)':<34}{ours_plain['time']:>9.3f}{ours_plain['nodes']:>8.0f}"
         f"{ours_plain['cost']:>13.3f}"
     )
-    straight = float(np.linalg.norm(QUERY - ours["root"]))
-    print(f"straight-line lower bound to the goal region: {straight - QUERY_TOL:.3f} m")
-    ompl = run_ompl(plain, points, ours_plain["root"], args.repeats)
+    print(f"straight-line lower bound to the goal region: {r['straight_bound_m']:.3f} m")
     if isinstance(ompl, str):
         print(ompl)
         return

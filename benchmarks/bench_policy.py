@@ -75,6 +75,34 @@ def runtime_step_ms(sess, h: int, w: int, iters: int) -> np.ndarray:
     return np.asarray(out[20:])
 
 
+def latency(h: int = 72, w: int = 128, threads: int = 1, iters: int = 500, root: Path | None = None) -> dict:
+    """Batch-1 policy latency, torch vs onnxruntime on the same exported SV-Net, and the full runtime step.
+
+    Shared by this script and `singer bench policy`. root: where the ONNX file goes (a temporary folder
+    when None). torch's thread count is restored afterwards. Returns {"h", "w", "threads", "parameters",
+    "parity", "parity_batch", "torch_ms", "torch_p90_ms", "onnx_ms", "onnx_p90_ms", "speedup",
+    "runtime_step_ms", "runtime_step_p90_ms"} (medians unless named p90).
+    """
+    if root is None:
+        with tempfile.TemporaryDirectory() as tmp:
+            return latency(h, w, threads, iters, Path(tmp))
+    prev = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        model = stats_model(h, w)
+        path = export_onnx(model, root / "policy.onnx")
+        rep = onnx_parity_and_latency(model, path, batch=8, iters=iters, threads=threads)
+        rt = runtime_step_ms(onnx_session(path, threads), h, w, min(iters, 200))
+    finally:
+        torch.set_num_threads(prev)
+    return {
+        "h": h, "w": w, "threads": threads, "parameters": sum(p.numel() for p in model.parameters()),
+        "parity": rep.max_abs_diff, "parity_batch": rep.batch, "torch_ms": rep.torch_ms_median,
+        "torch_p90_ms": rep.torch_ms_p90, "onnx_ms": rep.onnx_ms_median, "onnx_p90_ms": rep.onnx_ms_p90,
+        "speedup": rep.speedup, "runtime_step_ms": float(np.median(rt)), "runtime_step_p90_ms": float(np.percentile(rt, 90)),
+    }  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--threads", type=int, default=1)
@@ -88,18 +116,15 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
-        model = stats_model(h, w)
-        path = export_onnx(model, root / "policy.onnx")
-        rep = onnx_parity_and_latency(model, path, batch=8, iters=args.iters, threads=args.threads)
-        rt = runtime_step_ms(onnx_session(path, args.threads), h, w, min(args.iters, 200))
-        print(f"SV-Net {h}x{w}, {sum(p.numel() for p in model.parameters()):,} parameters, {args.threads} thread(s)")
-        print(f"  parity  max |onnx - torch| = {rep.max_abs_diff:.2e} (batch {rep.batch})")
-        print(f"  torch        median {rep.torch_ms_median:.3f} ms  p90 {rep.torch_ms_p90:.3f} ms")
-        print(f"  onnxruntime  median {rep.onnx_ms_median:.3f} ms  p90 {rep.onnx_ms_p90:.3f} ms  "
-              f"(target <= 1 ms: {'met' if rep.onnx_ms_median <= 1.0 else 'MISSED'})")
-        print(f"  ratio torch / onnxruntime = {rep.speedup:.2f}x")
-        print(f"  runtime step (perception + features + onnx) median {np.median(rt):.3f} ms  "
-              f"p90 {np.percentile(rt, 90):.3f} ms")
+        r = latency(h, w, args.threads, args.iters, root)
+        print(f"SV-Net {h}x{w}, {r['parameters']:,} parameters, {args.threads} thread(s)")
+        print(f"  parity  max |onnx - torch| = {r['parity']:.2e} (batch {r['parity_batch']})")
+        print(f"  torch        median {r['torch_ms']:.3f} ms  p90 {r['torch_p90_ms']:.3f} ms")
+        print(f"  onnxruntime  median {r['onnx_ms']:.3f} ms  p90 {r['onnx_p90_ms']:.3f} ms  "
+              f"(target <= 1 ms: {'met' if r['onnx_ms'] <= 1.0 else 'MISSED'})")
+        print(f"  ratio torch / onnxruntime = {r['speedup']:.2f}x")
+        print(f"  runtime step (perception + features + onnx) median {r['runtime_step_ms']:.3f} ms  "
+              f"p90 {r['runtime_step_p90_ms']:.3f} ms")
 
         ds = synthetic_dataset(root, args.rollouts, h, w)
         params = TrainParams(epochs_history=1, epochs_command=1, max_batches_per_epoch=args.batches,

@@ -135,6 +135,59 @@ def time_render(renderer, poses: torch.Tensor, batch: int, repeats: int, channel
     return statistics.median(one_pass() for _ in range(repeats))
 
 
+def run(
+    scene_spec: str | None = None,
+    gaussians: int = 20_000,
+    sh_degree: int = 0,
+    camera_path: Path = CONF / "camera" / "policy.yaml",
+    render_path: Path = CONF / "render" / "torch.yaml",
+    batches: tuple[int, ...] | list[int] = (1, 4, 16, 64),
+    frames: int = 64,
+    repeats: int = 3,
+    threads: int | None = None,
+    seed: int = 0,
+) -> dict:
+    """Time every backend this machine has (torch-cpu; torch-cuda and gsplat with CUDA) on one scene and pose set.
+
+    Shared by this script and `singer bench render`; prints one row per (backend, batch) as it goes and
+    returns {"scene", "gaussians", "sh_degree", "camera", "threads", "sec_per_frame": {backend: {batch: s}}}.
+    torch's thread count is restored afterwards, so a caller's later work is not affected.
+    """
+    from omegaconf import OmegaConf
+
+    prev_threads = torch.get_num_threads()
+    if threads:
+        torch.set_num_threads(threads)
+    try:
+        camera = load_camera(camera_path)
+        params = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(RenderParams), OmegaConf.load(render_path)))
+        scene = load_scene(scene_spec, gaussians, sh_degree, seed)
+        pos, quat = random_poses(frames, scene.bounds_min, scene.bounds_max, seed)
+        poses = torch.as_tensor(camera.world_from_camera(pos, quat), dtype=torch.float32)
+        print(
+            f"scene {scene.name}: {scene.num_gaussians} Gaussians, SH degree {scene.sh_degree}; camera {camera.width}x"
+            f"{camera.height} hfov {camera.hfov_deg} deg; torch {torch.__version__}, {torch.get_num_threads()} threads"
+        )
+        setups = [("torch-cpu", params, "cpu")]
+        if torch.cuda.is_available():
+            setups += [("torch-cuda", params, "cuda"), ("gsplat", replace(params, backend="gsplat", tile_size=16), "cuda")]
+        results: dict[str, dict[int, float]] = {}
+        print(f"{'backend':>11} {'batch':>6} {'ms/frame':>9} {'frames/s':>9}")
+        for name, p, device in setups:
+            renderer = make_renderer(scene, camera, p, device)
+            for b in batches:
+                sec = time_render(renderer, poses.to(device), b, repeats)
+                results.setdefault(name, {})[b] = sec
+                print(f"{name:>11} {b:>6} {sec * 1e3:>9.2f} {1.0 / sec:>9.1f}")
+        return {
+            "scene": scene.name, "gaussians": scene.num_gaussians, "sh_degree": scene.sh_degree,
+            "camera": [camera.width, camera.height, camera.hfov_deg], "threads": torch.get_num_threads(),
+            "frames": frames, "repeats": repeats, "sec_per_frame": results,
+        }  # fmt: skip
+    finally:
+        torch.set_num_threads(prev_threads)
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", default=None, help="conf/scene/<name>.yaml to build (default: random room)")
@@ -148,34 +201,11 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's choice)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
-    if args.threads:
-        torch.set_num_threads(args.threads)
-
-    from omegaconf import OmegaConf
-
-    camera = load_camera(args.camera)
-    params = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(RenderParams), OmegaConf.load(args.render)))
-    scene = load_scene(args.scene, args.gaussians, args.sh_degree, args.seed)
-    pos, quat = random_poses(args.frames, scene.bounds_min, scene.bounds_max, args.seed)
-    poses = torch.as_tensor(camera.world_from_camera(pos, quat), dtype=torch.float32)
-    print(
-        f"scene {scene.name}: {scene.num_gaussians} Gaussians, SH degree {scene.sh_degree}; camera {camera.width}x"
-        f"{camera.height} hfov {camera.hfov_deg} deg; torch {torch.__version__}, {torch.get_num_threads()} threads"
-    )
-    setups = [("torch-cpu", params, "cpu")]
-    if torch.cuda.is_available():
-        setups += [("torch-cuda", params, "cuda"), ("gsplat", replace(params, backend="gsplat", tile_size=16), "cuda")]
-    results: dict[tuple[str, int], float] = {}
-    print(f"{'backend':>11} {'batch':>6} {'ms/frame':>9} {'frames/s':>9}")
-    for name, p, device in setups:
-        renderer = make_renderer(scene, camera, p, device)
+    res = run(args.scene, args.gaussians, args.sh_degree, args.camera, args.render, args.batches, args.frames,
+              args.repeats, args.threads, args.seed)["sec_per_frame"]
+    if "gsplat" in res:
         for b in args.batches:
-            sec = time_render(renderer, poses.to(device), b, args.repeats)
-            results[name, b] = sec
-            print(f"{name:>11} {b:>6} {sec * 1e3:>9.2f} {1.0 / sec:>9.1f}")
-    if ("gsplat", args.batches[0]) in results:
-        for b in args.batches:
-            print(f"batch {b}: torch-cuda / gsplat time ratio {results['torch-cuda', b] / results['gsplat', b]:.2f}")
+            print(f"batch {b}: torch-cuda / gsplat time ratio {res['torch-cuda'][b] / res['gsplat'][b]:.2f}")
 
 
 if __name__ == "__main__":
