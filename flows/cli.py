@@ -313,7 +313,9 @@ def main() -> None:
     """Console-script entry point."""
     try:
         app()
-    except SingerError as e:  # raised outside a command (e.g. in the callback)
+    except SingerError as e:  # raised outside a command (e.g. in the callback), or re-raised by --debug
+        if _DEBUG["on"]:
+            raise
         typer.echo(f"error: {e}", err=True)
         sys.exit(2)
 

@@ -125,6 +125,11 @@ class SingerConfig:
     seed: int = MISSING
     device: str = MISSING
 
+    def __post_init__(self) -> None:
+        from flows.checks import check_root
+
+        check_root(self)  # seed, device, pose; written paths confined to paths.artifacts
+
 
 def _unfreeze(node: DictConfig | ListConfig) -> None:
     """Frozen dataclasses make read-only nodes, which Hydra cannot merge group files into; the

@@ -24,10 +24,13 @@ def configure(artifacts: str | os.PathLike) -> dict:
     os.environ.setdefault("PREFECT_LOCAL_STORAGE_PATH", str(prefect_home / "results"))
     os.environ.setdefault("PREFECT_RESULTS_PERSIST_BY_DEFAULT", "true")
     os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
-    os.environ.setdefault("PREFECT_SERVER_API_HOST", "127.0.0.1")
+    os.environ.setdefault("PREFECT_SERVER_API_HOST", "127.0.0.1")  # the temporary server: loopback only
+    os.environ.setdefault("PREFECT_RUNNER_SERVER_HOST", "127.0.0.1")  # `singer serve`'s runner, should its webserver be on
     # The temporary server needs more than the default 20 s to come up on a busy 2-core machine.
     os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "180")
     os.environ.setdefault("MLFLOW_TRACKING_URI", f"sqlite:///{root / 'mlflow.db'}")
+    os.environ.setdefault("MLFLOW_LOGGING_LEVEL", "WARNING")  # not "Creating initial MLflow database tables..." per store
+    logging.getLogger("mlflow").setLevel(os.environ["MLFLOW_LOGGING_LEVEL"])  # if mlflow was imported already
     os.environ.setdefault("SINGER_MLFLOW_ARTIFACTS", str(root / "mlruns"))
     if "PREFECT_API_URL" not in os.environ:
         url = running_prefect_server(root)

@@ -298,7 +298,7 @@ class RRTStar:
         z = self.flight_z(float(centroid[2]), float(bounds_min[2]), float(bounds_max[2]))
         obstacles = PlanarObstacles(points, z, p.band_half_height, p.rho)
         c_xy = centroid[:2]
-        mu_free = self._free_area(obstacles, lo, hi, c_xy)
+        mu_free = self._free_area(obstacles, lo, hi, c_xy, z)
         root = self._choose_root(obstacles, lo, hi, c_xy)
         gamma = p.gamma_scale * 2.0 * (1.0 + 1.0 / DIM) ** (1.0 / DIM) * (mu_free / UNIT_BALL_2D) ** (1.0 / DIM)
         xy, parent, cost, rewires = self._grow(obstacles, lo, hi, c_xy, root, gamma, rng)
@@ -319,8 +319,9 @@ class RRTStar:
         return float(np.clip(-np.clip(-centroid_z, lo_h, hi_h), z_min, z_max))
 
     # --- steps ----------------------------------------------------------------------------------
-    def _free_area(self, obstacles: PlanarObstacles, lo: np.ndarray, hi: np.ndarray, c_xy: np.ndarray) -> float:
-        """Free area (m^2) of the bounds, measured on a grid; raises if there is none."""
+    def _free_area(self, obstacles: PlanarObstacles, lo: np.ndarray, hi: np.ndarray, c_xy: np.ndarray,
+                   z: float = float("nan")) -> float:
+        """Free area (m^2) of the bounds, measured on a grid; raises (naming the plane's height) if there is none."""
         p = self.params
         extent = hi - lo
         res = max(p.free_space_resolution, math.sqrt(extent[0] * extent[1] / 250_000.0))
@@ -333,9 +334,10 @@ class RRTStar:
         frac = float(free.mean()) if len(grid) else 0.0
         if frac == 0.0:
             raise PlanningError(
-                f"planner: no free space in bounds x[{lo[0]:.2f}, {hi[0]:.2f}] y[{lo[1]:.2f}, {hi[1]:.2f}] at altitude "
-                f"band +-{p.band_half_height} m with rho={p.rho} m; widen the scene bounds, lower planner.rho or "
-                "planner.band_half_height"
+                f"planner: no free space in bounds x[{lo[0]:.2f}, {hi[0]:.2f}] y[{lo[1]:.2f}, {hi[1]:.2f}] on the plane "
+                f"{-z:.2f} m above the floor (planner.altitude={list(p.altitude)}, clamped into the bounds) in a band "
+                f"+-{p.band_half_height} m with rho={p.rho} m; widen the scene bounds, set planner.altitude inside them, "
+                "lower planner.rho or planner.band_half_height"
             )
         return frac * float(extent[0] * extent[1])
 

@@ -237,8 +237,8 @@ def read_ply(path: str | os.PathLike, max_gaussians: int = 20_000_000) -> PlyGau
         idx, vert, dtype, n_rest = _vertex_layout(path, elements)
         if vert.count > max_gaussians:
             raise PlyError(
-                f"{path}: element vertex count {vert.count:,} exceeds max_gaussians={max_gaussians:,}; "
-                "raise max_gaussians if the file is genuine"
+                f"{path}: element vertex count {vert.count:,} exceeds max_gaussians={max_gaussians:,} (the reader's "
+                "limit); a corrupt header or an oversized asset: re-export, downsample or split it into several objects"
             )
         reader = _read_binary if fmt == "binary_little_endian" else _read_ascii
         data = reader(path, f, body_start, elements, idx, dtype)

@@ -232,8 +232,9 @@ class SceneSpec:
     objects: list[ObjectSpec] = field(default_factory=list)
 
     def __post_init__(self) -> None:
-        if not self.name:
-            raise ConfigError("scene.name must be a non-empty string")
+        if not self.name or self.name in (".", "..") or not all(c.isalnum() or c in "_-." for c in self.name):
+            raise ConfigError(f"scene.name must be a plain name (letters, digits, _ - .), got {self.name!r}: it names "
+                              "output folders such as <paths.artifacts>/render/<name>")
         _check_choice("scene.kind", self.kind, KINDS)
         if not isinstance(self.seed, int) or self.seed < 0:
             raise ConfigError(f"scene.seed must be a non-negative integer, got {self.seed!r}")
