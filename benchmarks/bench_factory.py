@@ -1,81 +1,291 @@
-"""Whole-factory figures: expert samples/s end to end, where the time goes, and Prefect's overhead.
+"""Whole-factory figures: Prefect's orchestration overhead vs the same stages in a plain loop, and rollouts on 2
+local Dask workers vs 1.
 
-    python -m benchmarks.bench_factory                 # quick preset, plain loop vs Prefect flow
-    python -m benchmarks.bench_factory --preset smoke --skip-flow
-    python -m benchmarks.bench_factory --dask          # rollouts on a 2-worker Dask LocalCluster vs 1 worker
+    python -m benchmarks.bench_factory                          # both, quick preset
+    python -m benchmarks.bench_factory --only overhead --preset smoke
+    python -m benchmarks.bench_factory --only dask --json out.json
 
-Each measurement runs in a fresh artifacts folder, so nothing is cached.
+overhead: the generate DAG of the preset run by `flows.plain.generate_plain` (no Prefect) and by the generate flow,
+each from an empty artifacts root in this process, after a smoke-preset warm-up (imports, text encoder, kernels).
+The flow runs on a one-thread task runner so both do the same work one stage at a time: the difference is what
+Prefect costs (task and flow runs, state updates to the API, cache-key checks, result persistence). On a shared
+machine the stages' own compute varies more than that, so the orchestration time is also measured directly: the
+flow's wall time minus the time its tasks ran (Prefect's records), against the plain loop's wall time. Both report
+to a Prefect server started beforehand (as with `singer ui`), so its start-up is reported, not counted. The flow's
+default thread pool (stages overlapping) is timed too, for information.
+
+dask: only the rollout tasks of the preset (upstream stages copied from the plain run), submitted by a flow through
+`runner=dask runner.address=...` to a LocalCluster of 1, then 2, worker processes (1 thread each) that is started
+and warmed up (imports) before the clock starts. The rollout outputs must be bit-identical across worker counts.
+
+Load from other processes changes every figure on a small machine: the load average is recorded with each one.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import platform
+import shutil
+import socket
+import subprocess
+import sys
 import tempfile
 import time
+import urllib.request
 from pathlib import Path
 
+UPSTREAM = ("scene", "centroid", "tree", "trajectories")
 
-def _plain(overrides: list[str]) -> dict:
+
+def _load() -> list[float]:
+    return [round(x, 2) for x in os.getloadavg()]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_prefect_server(home: Path) -> tuple[subprocess.Popen, float]:
+    """A Prefect server on a free loopback port for this process's flows; returns it and its start-up seconds."""
+    port = _free_port()
+    env = {**os.environ, "PREFECT_HOME": str(home), "PREFECT_UI_ENABLED": "false"}
+    env.pop("PREFECT_API_URL", None)
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, "-m", "prefect", "server", "start", "--host", "127.0.0.1", "--port",
+                             str(port)], env=env, stdout=open(home / "server.log", "w"), stderr=subprocess.STDOUT,
+                            start_new_session=True)
+    url = f"http://127.0.0.1:{port}/api"
+    while True:
+        try:
+            with urllib.request.urlopen(url + "/health", timeout=2) as r:  # noqa: S310 - loopback
+                if r.status == 200:
+                    break
+        except OSError:
+            if proc.poll() is not None or time.perf_counter() - t0 > 300:
+                raise RuntimeError(f"the Prefect server did not start; see {home / 'server.log'}") from None
+            time.sleep(0.5)
+    os.environ["PREFECT_API_URL"] = url
+    return proc, time.perf_counter() - t0
+
+
+def plain(overrides: list[str]) -> dict:
     from flows.config import load_config
     from flows.plain import generate_plain
 
     cfg = load_config(overrides)
-    t0 = time.perf_counter()
+    load0, t0 = _load(), time.perf_counter()
     out = generate_plain(cfg)
-    out["wall_s"] = time.perf_counter() - t0
+    out["wall_s"], out["load"] = time.perf_counter() - t0, [load0, _load()]
     return out
 
 
-def _flow(overrides: list[str]) -> dict:
+def flow(overrides: list[str], serial: bool) -> dict:
+    from prefect.task_runners import ThreadPoolTaskRunner
+
     from flows.generate import generate_flow
 
-    t0 = time.perf_counter()
-    out = generate_flow(overrides=overrides)
-    out["wall_s"] = time.perf_counter() - t0
+    fl = generate_flow.with_options(task_runner=ThreadPoolTaskRunner(max_workers=1)) if serial else generate_flow
+    load0, t0 = _load(), time.perf_counter()
+    state = fl(overrides=overrides, return_state=True)
+    out = state.result()
+    out["wall_s"], out["load"] = time.perf_counter() - t0, [load0, _load()]
+    out["task_s"] = task_seconds(state.state_details.flow_run_id)
+    out["outside_tasks_s"] = out["wall_s"] - sum(out["task_s"].values())
     return out
+
+
+def task_seconds(flow_run_id) -> dict[str, float]:
+    """Seconds spent running each stage's tasks (Prefect's own run-time records), by task name."""
+    from prefect.client.orchestration import get_client
+    from prefect.client.schemas.filters import FlowRunFilter, FlowRunFilterId
+
+    with get_client(sync_client=True) as client:
+        runs = client.read_task_runs(flow_run_filter=FlowRunFilter(id=FlowRunFilterId(any_=[flow_run_id])))
+    out: dict[str, float] = {}
+    for r in runs:
+        name = r.name.rsplit("-", 1)[0]
+        out[name] = out.get(name, 0.0) + r.total_run_time.total_seconds()
+    return out
+
+
+def bench_overhead(base: list[str], tmp: Path, report: dict, warmup: bool = True, thread_pool: bool = True) -> Path:
+    """Plain loop vs Prefect flow; returns the plain run's artifacts root (the dask benchmark reuses its upstream).
+
+    warmup=False skips the smoke warm-up (a caller that already warmed up, or `singer bench factory`'s short
+    default, whose plain run then pays the first imports); thread_pool=False skips the informational thread-pool run.
+    """
+    from singer_core.data.verify import content_digest
+
+    if warmup:
+        t0 = time.perf_counter()
+        warm = ["experiment=smoke", f"paths.artifacts={tmp / 'warmup'}"]
+        plain(warm)
+        flow(warm, serial=True)  # every stage cached: warms the Prefect client, and the fresh server's first-use work
+        print(f"warm-up (smoke: plain loop, then the flow on its cache): {time.perf_counter() - t0:.1f} s")
+    p = plain(base + [f"paths.artifacts={tmp / 'plain'}"])
+    n = p["dataset"]["summary"]["samples"]
+    print(f"plain loop: {n} samples in {p['wall_s']:.1f} s = {n / p['wall_s']:.1f} samples/s  (load {p['load']})")
+    for st, sec in sorted(p["timings_s"].items(), key=lambda kv: -kv[1]):
+        print(f"  {st:<13} {sec:7.2f} s  ({100 * sec / p['wall_s']:4.1f}%)")
+    f1 = flow(base + [f"paths.artifacts={tmp / 'flow-serial'}"], serial=True)
+    over = f1["wall_s"] / p["wall_s"] - 1
+    same = content_digest(f1["dataset_path"]) == content_digest(p["path"])
+    tasks = sum(d["computed"] + d["cached"] for d in f1["stages"].values())
+    print(f"Prefect flow, one stage at a time: {f1['wall_s']:.1f} s for {tasks} tasks; overhead vs plain loop "
+          f"{100 * over:+.1f}% ({f1['wall_s'] - p['wall_s']:+.1f} s, {1e3 * (f1['wall_s'] - p['wall_s']) / tasks:+.0f} "
+          f"ms/task); same dataset: {same}  (load {f1['load']}); outside tasks {f1['outside_tasks_s']:.1f} s")
+    for st, sec in sorted(f1["task_s"].items(), key=lambda kv: -kv[1]):
+        print(f"  {st:<24} {sec:7.2f} s inside tasks")
+    orch = f1["outside_tasks_s"] / p["wall_s"]
+    print(f"orchestration (flow wall - time inside its tasks): {f1['outside_tasks_s']:.1f} s = {100 * orch:.1f}% of the "
+          f"plain loop (target <= 10%)")
+    f2 = flow(base + [f"paths.artifacts={tmp / 'flow-threads'}"], serial=False) if thread_pool else None
+    if f2 is not None:
+        print(f"Prefect flow, default thread pool: {f2['wall_s']:.1f} s ({f2['wall_s'] / p['wall_s']:.2f}x the plain loop)"
+              f"  (load {f2['load']})")
+    report["overhead"] = {
+        "plain": {"wall_s": p["wall_s"], "samples": n, "samples_per_s": n / p["wall_s"], "stage_s": p["timings_s"],
+                  "load": p["load"]},
+        "flow_serial": {"wall_s": f1["wall_s"], "tasks": tasks, "task_s": f1["task_s"],
+                        "outside_tasks_s": f1["outside_tasks_s"], "load": f1["load"]},
+        "flow_threads": {"wall_s": f2["wall_s"], "load": f2["load"]} if f2 is not None else None,
+        "overhead_vs_plain": over, "overhead_ms_per_task": 1e3 * (f1["wall_s"] - p["wall_s"]) / tasks,
+        "orchestration_vs_plain": orch,
+        "same_dataset": same,
+    }
+    if not same:
+        raise SystemExit("the flow's dataset differs from the plain loop's")
+    return tmp / "plain"
+
+
+def build_upstream(overrides: list[str]) -> Path:
+    """Only the stages before the rollouts (scene, centroid, tree, trajectories), in a plain loop."""
+    from flows.config import load_config
+    from flows.plan import plan_generate
+    from tasks import stages as S
+    from tasks.store import StageStore
+
+    cfg = load_config(overrides)
+    store, plan = StageStore(cfg.paths.artifacts), plan_generate(cfg)
+    for tp in plan.targets:
+        S.run_scene(store, plan.specs[tp.scene_name])
+        S.run_centroid(store, tp.scene, tp.query, cfg.semantics)
+        S.run_tree(store, tp.scene, tp.centroid, plan.inputs["tree"](f"{tp.scene_name}|{tp.query}"))
+        S.run_trajectories(store, tp.scene, tp.centroid, tp.tree, plan.inputs["trajectory"])
+    return Path(cfg.paths.artifacts)
+
+
+def _warm() -> int:
+    """Run on every worker before timing: the imports a rollout task needs."""
+    import tasks.generate  # noqa: F401  (singer_core, CasADi, torch, Prefect)
+
+    return os.getpid()
+
+
+def rollouts_only(overrides: list[str]) -> list[str]:
+    """A flow submitting only the rollout tasks of the plan (its upstream must be in the store); returns their keys."""
+    from prefect import flow as prefect_flow
+
+    from flows.config import load_config
+    from flows.plan import plan_generate, rollout_inputs
+    from flows.runner import stage_runner
+    from tasks import generate as T
+
+    @prefect_flow(name="bench rollouts")
+    def run(overrides: list[str]) -> list[str]:
+        cfg = load_config(overrides)
+        plan = plan_generate(cfg)
+        with stage_runner(cfg):
+            futures = [T.rollouts_task.submit(cfg.paths.artifacts, tp.scene, tp.trajectories,
+                                              rollout_inputs(cfg, f"{tp.scene_name}|{tp.query}"), b)
+                       for tp in plan.targets for b in tp.batches]
+            for f in futures:
+                f.result()
+        return [k for tp in plan.targets for k in tp.rollouts]
+
+    return run(overrides)
+
+
+def _digest(folder: Path) -> str:
+    return hashlib.sha256((folder / "rollouts.npz").read_bytes()).hexdigest()
+
+
+def bench_dask(base: list[str], tmp: Path, upstream: Path, report: dict) -> None:
+    from distributed import Client, LocalCluster
+
+    times, digests = {}, {}
+    for w in (1, 2):
+        art = tmp / f"dask{w}"
+        for st in UPSTREAM:
+            shutil.copytree(upstream / "cache" / st, art / "cache" / st)
+        with LocalCluster(n_workers=w, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+                Client(cluster) as client:
+            pids = client.run(_warm)
+            load0, t0 = _load(), time.perf_counter()
+            keys = rollouts_only(base + [f"paths.artifacts={art}", "runner=dask",
+                                         f"runner.address={cluster.scheduler_address}"])
+            times[w] = {"wall_s": time.perf_counter() - t0, "load": [load0, _load()], "tasks": len(keys)}
+        digests[w] = [_digest(art / "cache" / "rollouts" / k) for k in keys]
+        print(f"rollouts on {w} Dask worker process(es) {sorted(pids.values())}: {len(keys)} tasks in "
+              f"{times[w]['wall_s']:.1f} s  (load {times[w]['load']})")
+    plain = [_digest(upstream / "cache" / "rollouts" / k) for k in keys] if (upstream / "cache" / "rollouts").is_dir() else None
+    same = digests[1] == digests[2] and (plain is None or plain == digests[1])
+    speedup = times[1]["wall_s"] / times[2]["wall_s"]
+    print(f"2 workers vs 1: {speedup:.2f}x (target >= 1.7x); rollouts identical across workers and the plain loop: {same}")
+    report["dask"] = {"workers": times, "speedup_2_over_1": speedup, "identical_rollouts": same}
+    if not same:
+        raise SystemExit("rollouts differ between worker counts")
 
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="quick")
-    ap.add_argument("--skip-flow", action="store_true", help="only the plain loop")
-    ap.add_argument("--dask", action="store_true", help="compare runner=dask with 1 and 2 workers")
+    ap.add_argument("--only", choices=("overhead", "dask"), help="one of the two benchmarks")
     ap.add_argument("--json", type=Path, help="write the figures here")
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args(argv)
-    base = [f"experiment={args.preset}", *args.overrides]
-    tmp = Path(tempfile.mkdtemp(prefix="singer-bench-"))
-    from flows.env import configure
-
-    configure(tmp / "prefect-env")
-    report: dict = {"machine": f"{platform.machine()} {os.cpu_count()} cores", "preset": args.preset}
-
-    plain = _plain(base + [f"paths.artifacts={tmp / 'plain'}"])
-    n = plain["dataset"]["summary"]["samples"]
-    report["plain"] = {"wall_s": plain["wall_s"], "samples": n, "samples_per_s": n / plain["wall_s"],
-                       "stage_s": plain["timings_s"]}
-    print(f"plain loop: {n} samples in {plain['wall_s']:.1f} s = {n / plain['wall_s']:.1f} samples/s")
-    for st, sec in sorted(plain["timings_s"].items(), key=lambda kv: -kv[1]):
-        print(f"  {st:<13} {sec:7.2f} s  ({100 * sec / plain['wall_s']:4.1f}%)")
-    if not args.skip_flow:
-        fl = _flow(base + [f"paths.artifacts={tmp / 'flow'}"])
-        over = fl["wall_s"] / plain["wall_s"] - 1
-        report["flow"] = {"wall_s": fl["wall_s"], "overhead_vs_plain": over}
-        same = fl["dataset_key"] == plain["dataset"]["key"]
-        print(f"Prefect flow: {fl['wall_s']:.1f} s; overhead vs plain loop {100 * over:+.1f}%; same dataset: {same}")
-    if args.dask:
-        times = {}
-        for w in (1, 2):
-            r = _flow(base + [f"paths.artifacts={tmp / f'dask{w}'}", "runner=dask", f"runner.workers={w}"])
-            times[w] = r["wall_s"]
-            print(f"runner=dask workers={w}: {r['wall_s']:.1f} s")
-        report["dask"] = {"wall_s": times, "speedup_2_over_1": times[1] / times[2]}
-        print(f"2 workers vs 1: {times[1] / times[2]:.2f}x")
+    report = run(args.preset, args.only, args.overrides)
     if args.json:
         args.json.write_text(json.dumps(report, indent=2))
+
+
+def run(preset: str = "quick", only: str | None = None, overrides: list[str] | None = None, warmup: bool = True,
+        thread_pool: bool = True) -> dict:
+    """Both benchmarks (or `only` one) in a fresh temporary artifacts root and Prefect server; returns the report.
+
+    Shared by this script and `singer bench factory`; warmup and thread_pool are passed to bench_overhead.
+    """
+    overrides = list(overrides or [])
+    base = [f"experiment={preset}", *overrides]
+    tmp = Path(tempfile.mkdtemp(prefix="singer-bench-"))
+    os.environ.pop("PREFECT_API_URL", None)
+    from flows.env import configure
+
+    configure(tmp / "env")
+    server, startup = start_prefect_server(tmp / "env" / "prefect")
+    report: dict = {"machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.processor() or platform.system()}",
+                    "preset": preset, "overrides": overrides, "prefect_server_startup_s": startup,
+                    "load_at_start": _load()}
+    print(f"Prefect server up in {startup:.1f} s (not counted); load {report['load_at_start']}")
+    try:
+        upstream = None
+        if only in (None, "overhead"):
+            upstream = bench_overhead(base, tmp, report, warmup, thread_pool)
+        if only in (None, "dask"):
+            if upstream is None:
+                upstream = build_upstream(base + [f"paths.artifacts={tmp / 'upstream'}"])
+            bench_dask(base, tmp, upstream, report)
+    finally:
+        server.terminate()
+        server.wait(30)
+        os.environ.pop("PREFECT_API_URL", None)  # the server is gone: a caller's later flows must not report to it
+    shutil.rmtree(tmp, ignore_errors=True)  # kept on failure, for the server log
+    return report
 
 
 if __name__ == "__main__":
