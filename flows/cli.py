@@ -286,7 +286,10 @@ def ui(
 @cli_errors
 def serve(overrides: Overrides = None) -> None:
     """Serve the pipeline as a Prefect deployment: trigger runs with any overrides from the Prefect UI."""
+    users = {k for k in ("MLFLOW_TRACKING_URI", "SINGER_MLFLOW_ARTIFACTS") if k in os.environ}
     _prepare(overrides)
+    for k in {"MLFLOW_TRACKING_URI", "SINGER_MLFLOW_ARTIFACTS"} - users:
+        os.environ.pop(k, None)  # derived from this command's paths.artifacts: a triggered run's own config decides
     if "PREFECT_API_URL" not in os.environ:
         raise SingerError("singer serve needs a running Prefect server: start `singer ui` first (same paths.artifacts)")
     from flows.learn import pipeline_flow
