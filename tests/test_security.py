@@ -8,6 +8,7 @@ import os
 from pathlib import Path
 
 import pytest
+from prefect.logging.configuration import ensure_logging_setup
 from typer.testing import CliRunner
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -33,6 +34,7 @@ def test_ui_binds_loopback_unless_a_flag_says_otherwise(monkeypatch, tmp_path, c
     monkeypatch.setattr(flows.servers, "serve_forever", lambda art, info: None)
     from flows.cli import app
 
+    ensure_logging_setup()  # Prefect's console handler binds sys.stderr once: the real one, not a CliRunner stream
     runner = CliRunner()
     assert runner.invoke(app, ["ui", f"paths.artifacts={tmp_path}"]).exit_code == 0
     assert runner.invoke(app, ["ui", "--host", "0.0.0.0", f"paths.artifacts={tmp_path}"]).exit_code == 0

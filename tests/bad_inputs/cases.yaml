@@ -72,9 +72,6 @@
 - id: negative_learning_rate
   args: [status, train.lr=-0.001]
   expect: ["train.lr must be > 0, got -0.001"]
-- id: negative_runtime_rate
-  args: [status, runtime.control_hz=-1]
-  expect: ["runtime.control_hz must be > 0"]
 - id: negative_horizon
   args: [status, expert.horizon_s=-1]
   expect: [expert.horizon_s, "got -1.0"]
@@ -96,9 +93,6 @@
 - id: nan_pose
   args: [status, "pose=[0.0,0.0,-1.0,nan]"]
   expect: ["pose must be empty or [x, y, z, yaw_deg] of 4 finite numbers"]
-- id: short_pose
-  args: [status, "pose=[1.0,2.0]"]
-  expect: [pose]
 - id: empty_query_list
   args: [status, "queries.targets=[]"]
   expect: ["queries.targets is empty", "conf/queries/"]

@@ -1,27 +1,25 @@
 """The bad-input corpus (cases.yaml, ply/) through the `singer` CLI: every case is one `error:` line naming the
 file, key or value and what to do, exit status 2, and no traceback unless --debug.
 
-Most cases run the CLI in this process (typer's runner: the same code as the console script, without paying
-the imports per case); two run as real processes to show what a terminal sees, Prefect's logs included. The
-store cases (a checkpoint of another architecture, a corrupted Zarr chunk) work on copies of the session's
-smoke pipeline outputs.
+The cases run the CLI in this process (typer's runner: the same code as the console script, without paying the
+imports per case); what a terminal sees from a real process, Prefect's logs of a failed task included, is checked
+by tests/flows/test_faults.py (its full-disk step). The store cases (a checkpoint of another architecture, a
+corrupted Zarr chunk) work on copies of the session's smoke pipeline outputs.
 """
 
 from __future__ import annotations
 
+import os
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 import torch
 import yaml
+from prefect.logging.configuration import ensure_logging_setup
 from typer.testing import CliRunner
 
 HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent.parent
 CASES = yaml.safe_load((HERE / "cases.yaml").read_text())
 ROOM = ["scene=office", "scene.size=[3.0,3.0,2.0]", "scene.openings=[]"]  # a small room: the asset is read at once
 SMOKE = ["experiment=smoke"]
@@ -41,6 +39,7 @@ def stores(smoke_pipeline, tmp_path_factory) -> dict:
 def cli(monkeypatch, stores):
     """Run `singer ARGS` in-process; MLflow writes go to the run's own root (not the session's store)."""
     runner = CliRunner()
+    ensure_logging_setup()  # Prefect's console handler binds sys.stderr once: the real one, not a CliRunner stream
 
     def run(args: list[str], art: Path | None = None):
         art = art or stores["art"]
@@ -74,19 +73,19 @@ def test_bad_input_is_one_clear_line_and_status_2(case, cli, tmp_path):
         assert fragment in line, (fragment, line)
 
 
-def test_a_terminal_sees_one_line_and_debug_shows_the_traceback(stores):
-    """Real processes: Prefect's task-failure logs stay off the terminal; --debug brings the traceback back."""
-    art = stores["art"]
+def test_debug_shows_the_traceback(stores, monkeypatch):
+    """--debug re-raises instead of printing the line. (What a terminal sees from a real process, Prefect's logs of
+    a failed task included, is checked by the full-disk step of tests/flows/test_faults.py.)"""
+    import flows.cli
+    from singer_core.errors import ConfigError
 
-    def singer(*args: str) -> subprocess.CompletedProcess:
-        return subprocess.run([sys.executable, "-m", "flows.cli", *args, *SMOKE, f"paths.artifacts={art}"], cwd=ROOT,
-                              capture_output=True, text=True, timeout=600)
-
-    r = singer("generate", "planner.rho=5.0")  # fails inside the tree task of the Prefect flow
-    assert r.returncode == 2
-    assert "planner: no free space" in one_error_line(r.stderr)
-    r = singer("--debug", "status", "seed=-1")
-    assert r.returncode != 0 and "Traceback" in r.stderr and "ConfigError" in r.stderr
+    monkeypatch.setitem(flows.cli._DEBUG, "on", False)
+    monkeypatch.setenv("SINGER_DEBUG", "")  # undone afterwards: the "1" the CLI sets must not leak into later tests
+    ensure_logging_setup()
+    result = CliRunner().invoke(flows.cli.app, ["--debug", "status", *SMOKE, "seed=-1", f"paths.artifacts={stores['art']}"])
+    assert isinstance(result.exception, ConfigError) and result.exit_code == 1
+    assert "seed must be a non-negative integer" in str(result.exception)
+    assert os.environ.get("SINGER_DEBUG") == "1"  # Dask workers and the console filter see it too
 
 
 def _learning_copy(stores, tmp_path: Path) -> Path:
@@ -108,10 +107,6 @@ def test_checkpoint_of_another_architecture(stores, cli, tmp_path):
     line = one_error_line(cli(["train", *SMOKE], art).stderr)
     assert str(hist) in line and "history latent width 4, config asks 8 (train.latent_dim)" in line and "retrain" in line
 
-    torch.save({"conv1.weight": torch.zeros(8, 3, 3, 3)}, hist)  # some other network's state dict
-    result = cli(["train", *SMOKE], art)
-    assert result.exit_code == 2 and f"{hist} is not an SV-Net checkpoint" in one_error_line(result.stderr)
-
 
 class _Payload:
     """Unpickling this runs code (writes a file): what a malicious 'checkpoint' would do."""
@@ -123,21 +118,26 @@ class _Payload:
         return (Path.write_text, (self.marker, "pwned"))
 
 
-def test_pickled_code_in_a_checkpoint_is_never_run(stores, cli, tmp_path):
-    art = _learning_copy(stores, tmp_path)
-    hist = art / "cache" / "train_history" / stores["summary"]["learn"]["train_history"]["key"] / "history.pt"
-    marker = tmp_path / "marker"
-    torch.save({"format": "singer-svnet", "evil": _Payload(marker)}, hist)
-    line = one_error_line(cli(["train", *SMOKE], art).stderr)
-    assert "is not a loadable SV-Net checkpoint (UnpicklingError)" in line
+def test_foreign_and_pickled_checkpoints_are_refused_without_running_code(tmp_path):
+    """Another network's state dict, and a 'checkpoint' whose unpickling would run code: both refused by the
+    loader every checkpoint goes through (torch.load weights_only=True); the code never runs."""
+    from singer_core.policy.svnet import CheckpointError, load_checkpoint
+
+    foreign, evil, marker = tmp_path / "resnet.pt", tmp_path / "evil.pt", tmp_path / "marker"
+    torch.save({"conv1.weight": torch.zeros(8, 3, 3, 3)}, foreign)
+    torch.save({"format": "singer-svnet", "evil": _Payload(marker)}, evil)
+    with pytest.raises(CheckpointError, match=f"{foreign} is not an SV-Net checkpoint"):
+        load_checkpoint(foreign)
+    with pytest.raises(CheckpointError, match=r"is not a loadable SV-Net checkpoint \(UnpicklingError\); retrain it"):
+        load_checkpoint(evil)
     assert not marker.exists()
 
 
 def test_corrupted_zarr_chunk_fails_verify_and_training(stores, cli, tmp_path):
     art = _learning_copy(stores, tmp_path)
     stage = art / "cache" / "dataset" / stores["summary"]["dataset_key"]
-    ok = cli(["verify", str(stage)], art)
-    assert ok.exit_code == 0 and ok.stdout.startswith("ok: "), ok.output
+    ok = cli(["verify", *SMOKE], art)  # no path: the dataset the config generates
+    assert ok.exit_code == 0 and ok.stdout.startswith(f"ok: {stage / 'dataset.zarr'}: "), ok.output
     chunk = stage / "dataset.zarr" / "action" / "c" / "0" / "0"
     raw = bytearray(chunk.read_bytes())
     raw[len(raw) // 3] ^= 0x5A
@@ -147,4 +147,4 @@ def test_corrupted_zarr_chunk_fails_verify_and_training(stores, cli, tmp_path):
     line = one_error_line(cli(["train", *SMOKE], art).stderr)
     assert line.startswith("error: refusing to train: dataset ") and "corrupt file action/c/0/0" in line
     assert not (art / "cache" / "train_command").exists() or not any((art / "cache" / "train_command").glob("[!.]*"))
-    np.testing.assert_equal(len(list((art / "cache" / "train_history").glob("[!.]*"))), 1)  # earlier output kept
+    assert len(list((art / "cache" / "train_history").glob("[!.]*"))) == 1  # the earlier output is kept

@@ -32,7 +32,8 @@ class Singer:
 
     def __init__(self, logs: Path) -> None:
         env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}  # as the test process (conftest)
-        for k in ("MLFLOW_TRACKING_URI", "SINGER_MLFLOW_ARTIFACTS", "SINGER_MLFLOW_EXPERIMENT", "SINGER_FAULT_AT"):
+        for k in ("MLFLOW_TRACKING_URI", "SINGER_MLFLOW_ARTIFACTS", "SINGER_MLFLOW_EXPERIMENT", "SINGER_FAULT_AT",
+                  "SINGER_DEBUG"):
             env.pop(k, None)  # each run's own artifacts root decides
         self.logs, self.n = logs, 0
         self.proc = subprocess.Popen([sys.executable, "-m", "tests.flows.forkrun"], cwd=ROOT, env=env, text=True,
@@ -70,15 +71,13 @@ def temporaries(art: Path) -> list[Path]:
     return sorted(p for p in (art / "cache").glob("*/.tmp-*") if p.is_dir())
 
 
-def stale(ov: list[str]) -> set[tuple[str, str]]:
+def stale(cfg) -> set[tuple[str, str]]:
     """What `singer status` says the next run must compute (generation stages) plus the learning stages not done."""
-    from flows.config import load_config
     from flows.learn import learn_keys
     from flows.plan import plan_generate
     from flows.status import stage_status
     from tasks.store import StageStore
 
-    cfg = load_config(ov)
     out = {(r["stage"], r["key"]) for r in stage_status(cfg) if r["state"] == "stale"}
     store, keys = StageStore(cfg.paths.artifacts), learn_keys(cfg, plan_generate(cfg).dataset)
     from flows.evaluate import eval_key
@@ -96,7 +95,8 @@ def chain(smoke_pipeline, tmp_path_factory):
     ref_art, _ = smoke_pipeline
     art = tmp_path_factory.mktemp("faults")
     ov = SMOKE + [f"paths.artifacts={art}"]
-    plan = plan_generate(load_config(ov))
+    cfg = load_config(ov)
+    plan = plan_generate(cfg)
     t = plan.targets[0]
     for stage, key in (("scene", t.scene), ("centroid", t.centroid), ("tree", t.tree), ("trajectories", t.trajectories)):
         shutil.copytree(ref_art / "cache" / stage / key, art / "cache" / stage / key)
@@ -105,14 +105,17 @@ def chain(smoke_pipeline, tmp_path_factory):
     print(f"forkrun ready in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     steps: dict[str, dict] = {}
 
+    todo = [stale(cfg)]
+
     def step(name: str, *argv: str, **fault) -> None:
-        before, todo = published(art), stale(ov)
+        before = published(art)
         t0 = time.perf_counter()
         rc, out, err = singer(*argv, *ov, **fault)
         wall = time.perf_counter() - t0
         after = published(art)
-        steps[name] = {"rc": rc, "out": out, "err": err, "before": before, "after": after, "todo": todo,
-                       "temporaries": temporaries(art), "stale_after": stale(ov), "wall_s": wall}
+        todo.append(stale(cfg))
+        steps[name] = {"rc": rc, "out": out, "err": err, "before": before, "after": after, "todo": todo[-2],
+                       "temporaries": temporaries(art), "stale_after": todo[-1], "wall_s": wall}
         print(f"fault step {name}: rc {rc}, {wall:.1f} s", file=sys.stderr)
 
     try:
