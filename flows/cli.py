@@ -298,6 +298,22 @@ def serve(overrides: Overrides = None) -> None:
     pipeline_flow.serve(name="singer", parameters={"overrides": list(overrides or [])})
 
 
+@app.command()
+@cli_errors
+def bench(
+    suites: Annotated[list[str] | None, typer.Argument(help="render mpc planner perception policy factory (default: all)")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the results as one JSON list.")] = False,
+    full: Annotated[bool, typer.Option("--full", help="The larger sizes (tens of minutes on 2 cores).")] = False,
+) -> None:
+    """Side-by-side benchmarks: our figure, the reference's on the same work in the same run, the ratio (benchmarks/)."""
+    from benchmarks.suite import check_suites, format_result, run_suites
+
+    check_suites(suites)  # an unknown name fails before any work
+    results = run_suites(suites, full, None if as_json else lambda r: typer.echo(format_result(r)))
+    if as_json:
+        typer.echo(json.dumps(results, indent=2, default=float))
+
+
 perception_app = typer.Typer(no_args_is_help=True, help="Perception backends: CLIPSeg ONNX export (flows/perception.py).")
 app.add_typer(perception_app, name="perception")
 
