@@ -114,16 +114,22 @@ def test_nothing_unpickles_input_in_the_code():
 
 
 def test_written_paths_stay_under_the_artifacts_root(tmp_path):
+    import dataclasses
+
     from flows.config import load_config
     from singer_core.errors import ConfigError
 
     cfg = load_config(["experiment=smoke", f"paths.artifacts={tmp_path}"])
     assert Path(cfg.expert.cache_dir) == tmp_path.resolve() / "codegen"  # compiled MPC code, not the shared /tmp
-    inside = load_config(["experiment=smoke", f"paths.artifacts={tmp_path}", f"expert.cache_dir={tmp_path}/cc",
-                          f"tracking.uri=sqlite:///{tmp_path}/db/mlflow.db"])
+
+    def variant(cache_dir: str = "", uri: str = ""):  # the same root checks, without composing again
+        return dataclasses.replace(cfg, expert=dataclasses.replace(cfg.expert, cache_dir=cache_dir),
+                                   tracking=dataclasses.replace(cfg.tracking, uri=uri))
+
+    inside = variant(f"{tmp_path}/cc", f"sqlite:///{tmp_path}/db/mlflow.db")
     assert inside.expert.cache_dir == f"{tmp_path}/cc"
-    remote = load_config(["experiment=smoke", f"paths.artifacts={tmp_path}", "tracking.uri=http://mlflow.internal:5000"])
-    assert remote.tracking.uri == "http://mlflow.internal:5000"  # a server, not a local write
-    for bad in (f"expert.cache_dir={tmp_path}/../escape", "tracking.uri=file:///var/mlruns", "tracking.uri=mlruns"):
+    assert variant(uri="http://mlflow.internal:5000").tracking.uri == "http://mlflow.internal:5000"  # a server
+    for bad in ({"cache_dir": f"{tmp_path}/../escape"}, {"uri": "file:///var/mlruns"}, {"uri": "mlruns"},
+                {"uri": "sqlite:////etc/mlflow.db"}):
         with pytest.raises(ConfigError, match="outside paths.artifacts"):
-            load_config(["experiment=smoke", f"paths.artifacts={tmp_path}", bad])
+            variant(**bad)

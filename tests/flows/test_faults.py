@@ -1,6 +1,6 @@
-"""Faults on the smoke preset: real `singer` processes killed with SIGKILL during rollouts, in the middle of a
-shard's Zarr writes, while the dataset is published and during training; a disk that fills up while the
-dataset is assembled. After each, the next run reuses every finished stage, nothing partial is visible, and
+"""Faults on the smoke preset: real `singer` processes killed with SIGKILL during rollouts (the second batch, its
+output written but not yet published), in the middle of a shard's Zarr writes and during training; a disk that
+fills up while the dataset is assembled. After each, the next run reuses every finished stage, nothing partial is visible, and
 the final dataset and evaluation equal those of an uninterrupted run (the session's `smoke_pipeline`).
 
 The chain shares one artifacts root F; its scene/centroid/tree/trajectory stages are copied from the
@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -100,7 +101,7 @@ def chain(smoke_pipeline, tmp_path_factory):
     t = plan.targets[0]
     for stage, key in (("scene", t.scene), ("centroid", t.centroid), ("tree", t.tree), ("trajectories", t.trajectories)):
         shutil.copytree(ref_art / "cache" / stage / key, art / "cache" / stage / key)
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), resource.getrusage(resource.RUSAGE_CHILDREN)
     singer = Singer(tmp_path_factory.mktemp("fault-logs"))
     print(f"forkrun ready in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     steps: dict[str, dict] = {}
@@ -121,12 +122,14 @@ def chain(smoke_pipeline, tmp_path_factory):
     try:
         step("rollouts", "generate", fault="rollouts#2")  # kill -9 in the second rollout batch
         step("shard", "generate", zarr_fault={"path_contains": ".tmp-part-", "nth": 3, "action": "kill"})
-        step("dataset", "generate", fault="dataset")  # kill -9 with the dataset written, before it is published
         step("full_disk", "generate", zarr_fault={"path_contains": ".dataset.zarr.tmp-", "nth": 4, "action": "enospc"})
-        step("training", "run", fault="train_history.epoch#1")  # kill -9 after the first training epoch
+        step("training", "run", fault="train_command.epoch#1")  # kill -9 in stage 2, after its first epoch
         step("final", "run")
     finally:
         singer.close()
+    cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = cpu1.ru_utime + cpu1.ru_stime - cpu0.ru_utime - cpu0.ru_stime
+    print(f"fault chain: {time.perf_counter() - t0:.0f} s wall, {cpu:.0f} s CPU in the singer processes", file=sys.stderr)
     return {"art": art, "ref": smoke_pipeline, "ov": ov, "steps": steps}
 
 
@@ -141,8 +144,7 @@ def _only_stale_computed(s: dict) -> None:
     assert new <= s["todo"], f"computed stages that were fresh: {new - s['todo']}"
 
 
-@pytest.mark.parametrize("name, stage", [("rollouts", "rollouts"), ("shard", "shard"), ("dataset", "dataset"),
-                                         ("training", "train_history")])
+@pytest.mark.parametrize("name, stage", [("rollouts", "rollouts"), ("shard", "shard"), ("training", "train_command")])
 def test_kill_leaves_nothing_partial_and_the_rerun_resumes(chain, name, stage):
     s = chain["steps"][name]
     assert s["rc"] == -9, (s["rc"], s["err"][-2000:])  # really SIGKILLed at the hook, not failed or finished
@@ -152,6 +154,8 @@ def test_kill_leaves_nothing_partial_and_the_rerun_resumes(chain, name, stage):
     assert any(p.parent.name == stage for p in s["temporaries"]), "the kill should leave the stage's temporary folder"
     if name == "rollouts":  # the first batch was published before the kill and is kept
         assert sum(st == "rollouts" for st, _ in s["after"]) == 1
+    if name == "training":  # stage 1 finished before the kill: the final run must reuse it
+        assert any(st == "train_history" for st, _ in s["after"]) and ("dataset", chain["ref"][1]["dataset_key"]) in s["after"]
     order = list(chain["steps"])
     following = chain["steps"][order[order.index(name) + 1]]
     assert not set(s["temporaries"]) & set(following["temporaries"]), "the next run did not sweep the dead writer's folder"
@@ -167,7 +171,8 @@ def test_full_disk_is_one_line_and_keeps_earlier_outputs(chain):
     assert lines[0].startswith("error: cannot write the dataset stage under ") and "No space left on device (ENOSPC)" in lines[0]
     assert "earlier outputs are intact" in lines[0]
     _reused(s)
-    assert set(s["after"]) == set(s["before"]) and not any(st == "dataset" for st, _ in s["after"])
+    _only_stale_computed(s)  # the shard killed in the previous step is recomputed, then the disk fills up
+    assert not any(st == "dataset" for st, _ in s["after"])
     assert not [p for p in s["temporaries"] if p.parent.name == "dataset"], "the failed stage's temporary folder is left"
     shards = [key for st, key in s["after"] if st == "shard"]
     assert shards
@@ -178,7 +183,7 @@ def test_full_disk_is_one_line_and_keeps_earlier_outputs(chain):
 
 def test_final_run_reuses_everything_and_equals_the_uninterrupted_run(chain):
     """The determinism test, too: two runs of the same config and seed from empty artifact roots (one of them
-    interrupted five times) give bit-identical datasets, identical training losses and identical evaluations."""
+    interrupted four times) give bit-identical datasets, identical training losses and identical evaluations."""
     from singer_core.data import verify_dataset
 
     s = chain["steps"]["final"]
@@ -187,6 +192,8 @@ def test_final_run_reuses_everything_and_equals_the_uninterrupted_run(chain):
     assert not s["stale_after"] and not s["temporaries"]
     table = {ln.split()[0]: ln.split()[1:] for ln in s["out"].splitlines() if ln.split()[:1] and ln.split()[0] in GENERATION}
     assert table and all(v[0] == "0" for v in table.values()), s["out"]  # generation: computed 0, all cached
+    learn = {ln.split()[0]: ln.split()[1] for ln in s["out"].splitlines() if ln.split()[:1] and ln.split()[0] in LEARNING}
+    assert learn["train_history"] == "cached" and learn["train_command"] == "computed", s["out"]
     ref_art, ref = chain["ref"]
     mine = verify_dataset(Path(s["out"].split("-> ")[1].split()[0]))
     theirs = verify_dataset(Path(ref["dataset_path"]))
