@@ -170,7 +170,11 @@ def compose_config(overrides: list[str] | None = None, config_name: str = "confi
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
             cfg = compose(config_name=config_name, overrides=list(overrides or []))
     except (HydraException, OmegaConfBaseException) as e:
-        raise ConfigError(f"bad config or override: {_one_line(e)} (see `singer --help` and conf/)") from e
+        line = _one_line(e)
+        hint = ("; items of a list from a config file cannot be overridden one by one: override the whole list "
+                "(e.g. scene.objects=[...]) or copy the group's YAML under a new name in conf/") \
+            if "read-only" in line else ""
+        raise ConfigError(f"bad config or override: {line}{hint} (see `singer --help` and conf/)") from e
     except AssertionError as e:  # OmegaConf asserts when an override reaches into an optional section left unset
         raise ConfigError(f"bad override among {list(overrides or [])}: it sets a key inside a section the selected config "
                           "group does not have (perception.clipseg.* needs perception=clipseg)") from e

@@ -42,6 +42,9 @@
 - id: unknown_key
   args: [status, planner.iteratons=5]
   expect: [planner.iteratons, "Key 'iteratons' not in 'RRTStarParams'"]
+- id: list_item_override
+  args: [status, scene=donut_kitchen, "scene.objects.1.asset=x.ply"]
+  expect: [scene.objects.1.asset=x.ply, "override the whole list (e.g. scene.objects=[...])"]
 - id: unknown_group_option
   args: [status, experiment=nope]
   expect: ["experiment/nope", "Available options in 'experiment': paper quick smoke"]
