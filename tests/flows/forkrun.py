@@ -31,7 +31,7 @@ def _patch_zarr(spec: dict) -> None:
     real = LocalStore.set
     seen = [0]
 
-    async def set_(self, key, value):  # noqa: ANN001 - zarr's signature
+    async def set_(self: LocalStore, key: str, value: object) -> None:
         if spec["path_contains"] in str(self.root):
             seen[0] += 1
             if seen[0] == spec["nth"]:
