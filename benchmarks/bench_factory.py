@@ -216,14 +216,20 @@ def _digest(folder: Path) -> str:
 
 
 def bench_dask(base: list[str], tmp: Path, upstream: Path, report: dict) -> None:
+    import dask
     from distributed import Client, LocalCluster
 
+    from flows.config import load_config
+    from flows.runner import dotted
+
+    settings = dotted(load_config(base + ["runner=dask"]).runner.dask)  # the Dask settings runner=dask uses
     times, digests = {}, {}
     for w in (1, 2):
         art = tmp / f"dask{w}"
         for st in UPSTREAM:
             shutil.copytree(upstream / "cache" / st, art / "cache" / st)
-        with LocalCluster(n_workers=w, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+        with dask.config.set(settings), \
+                LocalCluster(n_workers=w, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
                 Client(cluster) as client:
             pids = client.run(_warm)
             load0, t0 = _load(), time.perf_counter()

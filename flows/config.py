@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from hydra import compose, initialize_config_dir
 from hydra.core.config_store import ConfigStore
@@ -76,6 +77,8 @@ class RunnerConfig:
     workers: Dask LocalCluster workers (ignored when address is set); threads_per_worker: per worker
     address: tcp://host:port of an existing Dask scheduler ("" starts a LocalCluster)
     branches_per_batch: fan-out granularity of rollouts, rendering and shards
+    dask: Dask settings (nested, as in dask's YAML) set while a run lasts (kind dask): they reach the LocalCluster
+        started here and its workers; an existing cluster keeps its own scheduler and worker settings
     """
 
     kind: str = MISSING
@@ -83,6 +86,7 @@ class RunnerConfig:
     threads_per_worker: int = MISSING
     address: str = MISSING
     branches_per_batch: int = MISSING
+    dask: dict[str, Any] = MISSING
 
     def __post_init__(self) -> None:
         if self.kind not in ("local", "dask"):

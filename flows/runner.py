@@ -9,6 +9,8 @@ made inside it.
 
 from __future__ import annotations
 
+import logging
+import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -20,14 +22,8 @@ from flows.config import SingerConfig
 
 def dask_task_runner(cfg: SingerConfig) -> TaskRunner:
     """A fresh (not yet started) prefect-dask runner for `cfg.runner` (kind dask)."""
-    import logging
-    import os
-
-    # Dask logs every worker start and stop at INFO; keep the terminal to warnings (workers inherit this).
-    os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "warning")
     from prefect_dask import DaskTaskRunner
 
-    logging.getLogger("distributed").setLevel(os.environ["DASK_LOGGING__DISTRIBUTED"].upper())
     r = cfg.runner
     if r.address:  # validated at start-up (RunnerConfig)
         return DaskTaskRunner(address=r.address)
@@ -49,10 +45,28 @@ def stage_runner(cfg: SingerConfig) -> Iterator[TaskRunner]:
     if cfg.runner.kind == "local":  # the flow's own thread pool, already running
         yield ctx.task_runner
         return
+    # Dask logs every worker start and stop at INFO: keep the terminal to warnings (workers inherit the variable).
+    os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "warning")
+    import dask
+    import distributed  # its defaults must be loaded before they are overridden, or leaving the block drops them
+
+    logging.getLogger(distributed.__name__).setLevel(os.environ["DASK_LOGGING__DISTRIBUTED"].upper())
     saved = ctx.task_runner
-    with dask_task_runner(cfg) as runner:
+    # The cluster starts lazily, at the first submission: the settings must hold for the whole block.
+    with dask.config.set(dotted(cfg.runner.dask)), dask_task_runner(cfg) as runner:
         ctx.task_runner = runner
         try:
             yield runner
         finally:
             ctx.task_runner = saved
+
+
+def dotted(tree: dict, prefix: str = "") -> dict[str, object]:
+    """{"a": {"b": 1}} -> {"a.b": 1}: dask.config.set replaces a whole subtree given as a nested dict."""
+    out: dict[str, object] = {}
+    for k, v in tree.items():
+        if isinstance(v, dict) and v:
+            out.update(dotted(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out

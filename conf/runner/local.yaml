@@ -3,3 +3,4 @@ workers: 1               # (Dask only)
 threads_per_worker: 1    # (Dask only)
 address: ""              # (Dask only) tcp://host:port of an existing scheduler; "" starts a LocalCluster
 branches_per_batch: 8    # branches per rollout / render / shard task (coarse: Prefect costs tens of ms a task)
+dask: {}                 # (Dask only) Dask settings while a run lasts; see dask.yaml
