@@ -15,7 +15,6 @@ import os
 import shutil
 from pathlib import Path
 
-import dask
 import pytest
 
 from tests.flows.dask_probe import Probe, executions
@@ -43,7 +42,8 @@ def test_two_worker_processes_survive_a_worker_dying_mid_task_and_give_the_local
         smoke_pipeline, tmp_path, monkeypatch):
     """runner=dask starts a LocalCluster of 2 worker processes; the worker that starts the first rollout batch exits
     half a second into it. Dask reruns the task (and the upstream results that died with the worker) on a live
-    worker; the dataset equals the local runner's."""
+    worker; the dataset equals the local runner's. (How the batches spread over workers is Dask's scheduling, timed
+    by benchmarks/bench_factory.py, not asserted here.)"""
     from flows.generate import generate_flow
 
     ref_art, ref = smoke_pipeline
@@ -52,20 +52,19 @@ def test_two_worker_processes_survive_a_worker_dying_mid_task_and_give_the_local
                  "SINGER_TEST_DASK_KILL_MARKER": marker}.items():
         monkeypatch.setenv(k, str(v))  # worker processes inherit the environment when the cluster starts
     art = seeded(ref_art, tmp_path / "art", UPSTREAM)
-    with dask.config.set({"distributed.worker.preload": ["tests.flows.dask_probe"]}):
-        out = generate_flow(SMOKE + [f"paths.artifacts={art}", "runner=dask", "runner.workers=2",
-                                     "runner.threads_per_worker=1"])
+    probe = Path(__file__).with_name("dask_probe.py")  # a file path: workers need not find the tests package
+    out = generate_flow(SMOKE + [f"paths.artifacts={art}", "runner=dask", "runner.workers=2", "runner.threads_per_worker=1",
+                                 f"runner.dask.distributed.worker.preload=[tasks.generate,'{probe}']"])
     for stage in ("rollouts", "perceive", "shard", "dataset"):  # computed on the workers
         assert out["stages"][stage] == {"computed": ref["stages"][stage]["computed"], "cached": 0}, out["stages"]
     same_dataset(out, ref)
 
     killed, ran = json.loads(marker.read_text()), executions(log)
     assert killed["state"] == "executing", killed  # it died in the middle of the task
-    assert {e["pid"] for e in ran} >= {killed["pid"]} and os.getpid() not in {e["pid"] for e in ran}
+    pids = {e["pid"] for e in ran}
+    assert killed["pid"] in pids and len(pids) >= 2 and os.getpid() not in pids, ran  # worker processes, not this one
     reruns = [e for e in ran if e["key"] == killed["key"]]
     assert len(reruns) == 2 and reruns[1]["pid"] != killed["pid"], ran
-    rollout_pids = {e["pid"] for e in ran if "rollouts_task" in e["key"]}
-    assert len(rollout_pids) >= 2, ran  # the batches were spread over the workers
 
 
 def test_attaches_to_an_existing_cluster_by_address(smoke_pipeline, tmp_path):

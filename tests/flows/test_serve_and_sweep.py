@@ -1,6 +1,6 @@
 """`singer serve` registers the pipeline as a Prefect deployment that runs with the parameters it is triggered with,
-and `singer run -m` sweeps: one pipeline, and one set of MLflow runs, per value. Both as a user runs them: real
-`singer` processes, reporting to the session's Prefect server, on top of the session's smoke run.
+and `singer run -m` sweeps: one pipeline, and one set of MLflow runs, per value. Both on top of the session's smoke run,
+reporting to the session's Prefect server.
 """
 
 from __future__ import annotations
@@ -69,21 +69,25 @@ def test_serve_registers_a_deployment_that_runs_with_its_trigger_parameters(smok
         log.close()
 
 
-def test_multirun_sweeps_training_and_each_run_lands_in_mlflow(smoke_pipeline, tmp_path):
+def test_multirun_sweeps_training_and_each_run_lands_in_mlflow(smoke_pipeline, tmp_path, monkeypatch):
+    """`singer run -m` in this process (the CLI's code path without another 20 s of imports)."""
     import mlflow
+    from typer.testing import CliRunner
+
+    from flows.cli import app
 
     ref_art, ref = smoke_pipeline
     art = tmp_path / "art"
     for stage in GENERATION:  # the smoke run's generation, reused; a fresh MLflow store
         shutil.copytree(ref_art / "cache" / stage, art / "cache" / stage)
+    for k in ("MLFLOW_TRACKING_URI", "SINGER_MLFLOW_ARTIFACTS", "SINGER_MLFLOW_EXPERIMENT"):
+        monkeypatch.delenv(k, raising=False)  # as in a fresh shell: the artifacts root decides
     cheap_eval = ["eval.duration_s=1.0", "eval.video_trials=0"]
-    r = subprocess.run([sys.executable, "-m", "flows.cli", "run", "-m", "train.lr=1e-3,3e-4", *SMOKE, *cheap_eval,
-                        f"paths.artifacts={art}"], cwd=ROOT, env=singer_env(), capture_output=True, text=True,
-                       timeout=900)
-    assert r.returncode == 0, r.stdout + r.stderr
-    assert len(re.findall(r"^== run with train\.lr=\S+ experiment=smoke", r.stdout, re.M)) == 2, r.stdout
-    stages = re.findall(r"^(\w+)\s+(\d+)\s+(\d+)$", r.stdout, re.M)
-    assert {st for st, _, _ in stages} == set(GENERATION) and all(c == "0" for _, c, _ in stages), r.stdout
+    r = CliRunner().invoke(app, ["run", "-m", "train.lr=1e-3,3e-4", *SMOKE, *cheap_eval, f"paths.artifacts={art}"])
+    assert r.exit_code == 0, (r.output, r.exception)
+    assert len(re.findall(r"^== run with train\.lr=\S+ experiment=smoke", r.output, re.M)) == 2, r.output
+    stages = re.findall(r"^(\w+)\s+(\d+)\s+(\d+)$", r.output, re.M)
+    assert {st for st, _, _ in stages} == set(GENERATION) and all(c == "0" for _, c, _ in stages), r.output
 
     client = mlflow.MlflowClient(f"sqlite:///{art / 'mlflow.db'}")
     runs = client.search_runs([client.get_experiment_by_name("singer").experiment_id])
