@@ -215,7 +215,10 @@ def _digest(folder: Path) -> str:
     return hashlib.sha256((folder / "rollouts.npz").read_bytes()).hexdigest()
 
 
-def bench_dask(base: list[str], tmp: Path, upstream: Path, report: dict) -> None:
+def bench_dask(base: list[str], tmp: Path, upstream: Path, report: dict, repeats: int = 1) -> None:
+    """repeats > 1 alternates the order (1, 2, then 2, 1, ...) and reports the median of each worker count."""
+    import statistics
+
     import dask
     from distributed import Client, LocalCluster
 
@@ -223,27 +226,34 @@ def bench_dask(base: list[str], tmp: Path, upstream: Path, report: dict) -> None
     from flows.runner import dotted
 
     settings = dotted(load_config(base + ["runner=dask"]).runner.dask)  # the Dask settings runner=dask uses
-    times, digests = {}, {}
-    for w in (1, 2):
-        art = tmp / f"dask{w}"
-        for st in UPSTREAM:
-            shutil.copytree(upstream / "cache" / st, art / "cache" / st)
-        with dask.config.set(settings), \
-                LocalCluster(n_workers=w, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
-                Client(cluster) as client:
-            pids = client.run(_warm)
-            load0, t0 = _load(), time.perf_counter()
-            keys = rollouts_only(base + [f"paths.artifacts={art}", "runner=dask",
-                                         f"runner.address={cluster.scheduler_address}"])
-            times[w] = {"wall_s": time.perf_counter() - t0, "load": [load0, _load()], "tasks": len(keys)}
-        digests[w] = [_digest(art / "cache" / "rollouts" / k) for k in keys]
-        print(f"rollouts on {w} Dask worker process(es) {sorted(pids.values())}: {len(keys)} tasks in "
-              f"{times[w]['wall_s']:.1f} s  (load {times[w]['load']})")
+    runs: dict[int, list[dict]] = {1: [], 2: []}
+    digests: dict[int, list[str]] = {}
+    for rep in range(repeats):
+        for w in ((1, 2) if rep % 2 == 0 else (2, 1)):
+            art = tmp / f"dask{w}-{rep}"
+            for st in UPSTREAM:
+                shutil.copytree(upstream / "cache" / st, art / "cache" / st)
+            with dask.config.set(settings), \
+                    LocalCluster(n_workers=w, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+                    Client(cluster) as client:
+                pids = client.run(_warm)
+                load0, t0 = _load(), time.perf_counter()
+                keys = rollouts_only(base + [f"paths.artifacts={art}", "runner=dask",
+                                             f"runner.address={cluster.scheduler_address}"])
+                runs[w].append({"wall_s": time.perf_counter() - t0, "load": [load0, _load()], "tasks": len(keys)})
+            found = [_digest(art / "cache" / "rollouts" / k) for k in keys]
+            if digests.setdefault(w, found) != found:
+                raise SystemExit(f"rollouts differ between repetitions on {w} workers")
+            print(f"rollouts on {w} Dask worker process(es) {sorted(pids.values())}: {len(keys)} tasks in "
+                  f"{runs[w][-1]['wall_s']:.1f} s  (load {runs[w][-1]['load']})")
+            shutil.rmtree(art)
     plain = [_digest(upstream / "cache" / "rollouts" / k) for k in keys] if (upstream / "cache" / "rollouts").is_dir() else None
     same = digests[1] == digests[2] and (plain is None or plain == digests[1])
-    speedup = times[1]["wall_s"] / times[2]["wall_s"]
-    print(f"2 workers vs 1: {speedup:.2f}x (target >= 1.7x); rollouts identical across workers and the plain loop: {same}")
-    report["dask"] = {"workers": times, "speedup_2_over_1": speedup, "identical_rollouts": same}
+    median = {w: statistics.median(r["wall_s"] for r in rs) for w, rs in runs.items()}
+    speedup = median[1] / median[2]
+    print(f"2 workers vs 1: {speedup:.2f}x (median of {repeats}; target >= 1.7x); rollouts identical across workers and the "
+          f"plain loop: {same}")
+    report["dask"] = {"workers": runs, "median_wall_s": median, "speedup_2_over_1": speedup, "identical_rollouts": same}
     if not same:
         raise SystemExit("rollouts differ between worker counts")
 
@@ -253,15 +263,16 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--preset", default="quick")
     ap.add_argument("--only", choices=("overhead", "dask"), help="one of the two benchmarks")
     ap.add_argument("--json", type=Path, help="write the figures here")
+    ap.add_argument("--repeat", type=int, default=1, help="dask: repetitions per worker count (median reported)")
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args(argv)
-    report = run(args.preset, args.only, args.overrides)
+    report = run(args.preset, args.only, args.overrides, repeats=args.repeat)
     if args.json:
         args.json.write_text(json.dumps(report, indent=2))
 
 
 def run(preset: str = "quick", only: str | None = None, overrides: list[str] | None = None, warmup: bool = True,
-        thread_pool: bool = True) -> dict:
+        thread_pool: bool = True, repeats: int = 1) -> dict:
     """Both benchmarks (or `only` one) in a fresh temporary artifacts root and Prefect server; returns the report.
 
     Shared by this script and `singer bench factory`; warmup and thread_pool are passed to bench_overhead.
@@ -285,7 +296,7 @@ def run(preset: str = "quick", only: str | None = None, overrides: list[str] | N
         if only in (None, "dask"):
             if upstream is None:
                 upstream = build_upstream(base + [f"paths.artifacts={tmp / 'upstream'}"])
-            bench_dask(base, tmp, upstream, report)
+            bench_dask(base, tmp, upstream, report, repeats)
     finally:
         server.terminate()
         server.wait(30)
