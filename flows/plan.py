@@ -68,6 +68,13 @@ def check_consistency(cfg: SingerConfig) -> None:
         )
     if abs(cfg.dataset.control_hz - cfg.drone.control_hz) > 1e-9:
         raise ConfigError(f"dataset.control_hz={cfg.dataset.control_hz} differs from drone.control_hz={cfg.drone.control_hz}")
+    if abs(cfg.runtime.control_hz - cfg.drone.control_hz) > 1e-9:
+        raise ConfigError(f"runtime.control_hz={cfg.runtime.control_hz} differs from drone.control_hz="
+                          f"{cfg.drone.control_hz}: the policy must run at the rate it was trained at; make them equal")
+    if abs(cfg.runtime.perception_hz - cfg.perception.rate_hz) > 1e-9:
+        raise ConfigError(f"runtime.perception_hz={cfg.runtime.perception_hz} differs from perception.rate_hz="
+                          f"{cfg.perception.rate_hz}: the evaluation renders at perception.rate_hz and the on-board loop "
+                          "reads frames at runtime.perception_hz; make them equal")
     if not cfg.queries.targets:
         raise ConfigError("queries.targets is empty; list at least one {scene, query} pair (see conf/queries/)")
     if cfg.runtime.normalizer_mode != cfg.perception.normalizer:

@@ -110,7 +110,9 @@ class BaselineState:
     sighting (NaN: never seen); seen: [B] bool target seen in the latest frame; fill: [B] latest mask
     fraction of the image; stopped: [B] bool hover latched; accel_gain: [B] m/s² per unit thrust, the
     k_th/m estimate; prev_vz: [B] m/s vertical velocity at the last step (NaN before it); prev_lift: [B]
-    last command's thrust times cos roll cos pitch
+    last command's thrust times cos roll cos pitch; frame_t: [B] s of the latest frame (NaN before it);
+    bearing_rate: [B] rad/s of the bearing between the last two frames that saw the target (held between
+    frames: perception runs slower than the control loop)
     """
 
     normalizer: NormalizerState
@@ -123,6 +125,8 @@ class BaselineState:
     accel_gain: np.ndarray
     prev_vz: np.ndarray
     prev_lift: np.ndarray
+    frame_t: np.ndarray
+    bearing_rate: np.ndarray
 
     @property
     def batch(self) -> int:
@@ -161,7 +165,8 @@ class BaselineController:
         nan = np.full(batch, np.nan)
         return BaselineState(self.normalizer.initialize_state(batch), nan.copy(), np.zeros(batch), nan.copy(),
                              np.zeros(batch, bool), np.zeros(batch), np.zeros(batch, bool),
-                             np.full(batch, self.drone.k_th / self.drone.mass), nan.copy(), nan.copy())
+                             np.full(batch, self.drone.k_th / self.drone.mass), nan.copy(), nan.copy(), nan.copy(),
+                             np.zeros(batch))
 
     # --- perception -----------------------------------------------------------------------------
     def _perceive(self, state: BaselineState, semantic: np.ndarray | None) -> tuple[BaselineState, np.ndarray]:
@@ -192,18 +197,26 @@ class BaselineController:
     # --- control --------------------------------------------------------------------------------
     def act(self, state: BaselineState, obs: Mapping[str, np.ndarray]) -> tuple[BaselineState, np.ndarray]:
         """obs: on-board observation (altitude [B] m, velocity [B, 3] world m/s, quat [B, 4] xyzw,
-        semantic [B, H, W] raw score) -> (state, u [B, 4] [thrust, ω body rad/s] within the drone's bounds)."""
+        semantic [B, H, W] raw score, or None between perception updates; t [B] s, optional: the time since
+        the start, for the bearing rate across frames) -> (state, u [B, 4] [thrust, ω body rad/s] within the
+        drone's bounds)."""
         p, d = self.params, self.drone
         dt = d.dt
         prev_bearing = np.where(state.seen, state.bearing, np.nan)
-        state, bearing = self._perceive(state, obs.get("semantic"))
+        semantic = obs.get("semantic")
+        state, bearing = self._perceive(state, semantic)
+        if semantic is not None:  # a new frame: the bearing rate over the time since the previous one
+            t = np.broadcast_to(np.asarray(obs.get("t", 0.0), np.float64), (state.batch,))
+            gap = np.where(np.isfinite(state.frame_t) & (t > state.frame_t), t - state.frame_t, dt)
+            rate = np.where(np.isfinite(bearing) & np.isfinite(prev_bearing), (bearing - prev_bearing) / gap, 0.0)
+            state = replace(state, frame_t=t.copy(), bearing_rate=rate)
         altitude = np.asarray(obs["altitude"], dtype=np.float64).reshape(-1)
         vel = np.asarray(obs["velocity"], dtype=np.float64).reshape(-1, 3)
         roll, pitch, yaw = np.moveaxis(quat_to_euler(np.asarray(obs["quat"], dtype=np.float64)), -1, 0)
 
         # Yaw: PD on the bearing while the target is seen, a slow turn towards the last bearing otherwise.
         seen = np.isfinite(bearing)
-        d_bearing = np.where(seen & np.isfinite(prev_bearing), (bearing - prev_bearing) / dt, 0.0)
+        d_bearing = np.where(seen, state.bearing_rate, 0.0)
         search = p.search_yaw_rate * np.where(np.isfinite(state.bearing), np.sign(state.bearing), 1.0)
         yaw_rate = np.where(seen, p.yaw_kp * np.nan_to_num(bearing) + p.yaw_kd * d_bearing, search)
         yaw_rate = np.clip(yaw_rate, -p.yaw_rate_max, p.yaw_rate_max)

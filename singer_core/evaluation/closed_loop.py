@@ -3,12 +3,13 @@
 A trial starts hovering at a free viewpoint ``start_distance`` metres from the query's centroid
 (`find_viewpoint`, at the centroid's height clamped to ``altitude`` as the planner does, plus jitter),
 its heading turned by up to ``yaw_jitter_deg`` while the centroid stays in view, with θ = (mass,
-k_th) randomised as in training. Every control step the simulator renders the batch, the perception
-backend turns the similarity channel into the turbo heatmap (normalised against the highest score
-seen so far in the flight), and the controller gets only what the drone measures on board
-(`OBS_KEYS`: no x/y position). A trial ends at a collision, leaving the bounds, the timeout, or
-after hovering near-still for ``still_time_s``. Every controller flies the same starts and θ
-(paired comparison).
+k_th) randomised as in training. At the on-board perception rate (``perception.rate_hz``, 12 Hz: the
+control steps where an update is due) the simulator renders the batch and the perception backend turns
+the similarity channel into the turbo heatmap (normalised against the highest score seen so far in the
+flight); in between, the controllers get ``semantic=None`` and keep the latest frame. Every control step
+(20 Hz) the controller gets only what the drone measures on board (`OBS_KEYS`: no x/y position). A
+trial ends at a collision, leaving the bounds, the timeout, or after hovering near-still for
+``still_time_s``. Every controller flies the same starts and θ (paired comparison).
 
 Outcomes partition the trials, in priority order (`OUTCOMES`):
     collision    collided with a solid Gaussian or left the navigable bounds
@@ -32,6 +33,7 @@ from scipy.spatial import cKDTree
 from singer_core.dynamics import DroneParams
 from singer_core.errors import ConfigError, SingerError
 from singer_core.geometry import quat_from_euler, yaw_of
+from singer_core.perception.clock import advance, perception_due
 from singer_core.perception.factory import make_backend, render_camera
 from singer_core.perception.semantic_field import PerceptionParams
 from singer_core.render import RenderOutput, make_renderer
@@ -56,7 +58,8 @@ class Controller(Protocol):
     """What the evaluation flies: explicit per-flight state in, (state, command) out.
 
     obs: dict with exactly OBS_KEYS — t [B] s, altitude [B] m above the floor (-z), velocity [B, 3]
-    world m/s, quat [B, 4] xyzw, semantic [B, H, W] raw query score, image [B, 3, H, W] uint8 turbo.
+    world m/s, quat [B, 4] xyzw, semantic [B, H, W] raw query score (None between perception updates),
+    image [B, 3, H, W] uint8 turbo (the latest).
     u: [B, 4] [normalised thrust, body rates rad/s].
     """
 
@@ -287,8 +290,9 @@ def sample_starts(task: EvalTask, setup: FlightSetup, params: EvalParams, rng: n
     return x0, theta
 
 
-def observation(x: np.ndarray, t: float, semantic: np.ndarray, image: np.ndarray) -> dict[str, np.ndarray]:
-    """What the drone measures on board (OBS_KEYS) from full states x [B, 10]; x/y never leave here."""
+def observation(x: np.ndarray, t: float, semantic: np.ndarray | None, image: np.ndarray) -> dict[str, np.ndarray]:
+    """What the drone measures on board (OBS_KEYS) from full states x [B, 10]; x/y never leave here.
+    semantic: the new raw frame [B, H, W], or None when no perception update is due this step."""
     b = x.shape[0]
     return {"t": np.full(b, float(t)), "altitude": -x[:, 2].copy(), "velocity": x[:, 3:6].copy(),
             "quat": x[:, 6:10].copy(), "semantic": semantic, "image": image}
@@ -351,20 +355,33 @@ def fly_trials(controller: Controller, task: EvalTask, setup: FlightSetup, param
     rec = min(record_video, b)
     video_rgb = np.zeros((rec, steps, setup.camera.height, setup.camera.width, 3), np.uint8)
     video_heat = np.zeros_like(video_rgb)
+    # Perception runs on its own clock (perception.rate_hz, as on board): only the control steps where an
+    # update is due are rendered; in between the controllers get semantic=None and keep the latest frame.
+    # Every flight of the batch starts at t = 0, so one clock serves all of them.
+    period = 1.0 / setup.perception.rate_hz
+    next_frame = np.full(1, -np.inf)
+    images = np.zeros((b, 3, setup.camera.height, setup.camera.width), np.uint8)
+    rgb = np.zeros((b, setup.camera.height, setup.camera.width, 3), np.uint8)
 
     for k in range(steps):
         if not active.any():
             break
-        frames = _render_active(sim, state.x, channels, active)
-        seen = frames if backend.inputs == "channels" else _render_active(sim, state.x, None, active, rgb_renderer)
-        pstate, images, raw = backend.perceive(pstate, seen)
-        cstate, u = controller.act(cstate, observation(state.x, k * drone.dt, raw, images))
+        t = k * drone.dt
+        raw = None
+        if perception_due(t, next_frame)[0]:
+            frames = _render_active(sim, state.x, channels, active)
+            seen = frames if backend.inputs == "channels" else _render_active(sim, state.x, None, active, rgb_renderer)
+            pstate, images, raw = backend.perceive(pstate, seen)
+            next_frame = advance(t, next_frame, np.ones(1, bool), period)
+            if rec:
+                rgb = (frames.rgb[:rec].clamp(0, 1).cpu().numpy() * 255).round().astype(np.uint8)
+        cstate, u = controller.act(cstate, observation(state.x, t, raw, images))
         u = np.asarray(u, dtype=np.float64)
         if u.shape != (b, 4) or not np.isfinite(u[active]).all():
             raise EvaluationError(f"controller '{name}' returned commands of shape {u.shape} (need [{b}, 4], finite) "
                                   f"at t={k * drone.dt:.2f} s in '{task.query}'")
-        if rec:
-            video_rgb[:, k] = (frames.rgb[:rec].clamp(0, 1).cpu().numpy() * 255).round().astype(np.uint8)
+        if rec:  # what the drone saw at this step: the latest frame
+            video_rgb[:, k] = rgb[:rec]
             video_heat[:, k] = images[:rec].transpose(0, 2, 3, 1)
         prev = state
         state, _ = sim.step(state, np.where(active[:, None], u, 0.0))

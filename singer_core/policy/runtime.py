@@ -26,10 +26,9 @@ import torch
 
 from singer_core.errors import ConfigError, SingerError, require
 from singer_core.perception import NormalizerState, RunningNormalizer, turbo
+from singer_core.perception.clock import advance, perception_due
 from singer_core.policy.features import ONBOARD_DIM, PolicyInputs, onboard_from_state, policy_inputs
 from singer_core.policy.svnet import SVNet, SVNetConfig
-
-_EPS_T = 1e-6  # s: tolerance on "perception is due", so 0.25 s >= 3/12 s despite rounding
 
 
 class PolicyRuntimeError(SingerError):
@@ -141,7 +140,7 @@ class PolicyRuntime:
 
     def needs_frame(self, state: RuntimeState, t: float | np.ndarray) -> np.ndarray:
         """[B] bool: a perception update is due at time t (render only these drones' frames)."""
-        return np.broadcast_to(np.asarray(t, np.float64), (state.batch,)) >= state.next_perception_t - _EPS_T
+        return perception_due(t, state.next_perception_t)
 
     def observe(self, state: RuntimeState, onboard_obs: np.ndarray, semantic_frame: np.ndarray | None,
                 t: float | np.ndarray) -> RuntimeState:
@@ -185,9 +184,7 @@ class PolicyRuntime:
         image = state.image.copy()
         image[due] = np.moveaxis(turbo(y), -1, 1)
         period = 1.0 / self.params.perception_hz
-        base = np.where(np.isfinite(state.next_perception_t), state.next_perception_t, t)
-        skip = np.floor((t - base) / period + _EPS_T) + 1  # stay phase-locked; drop slots that were missed
-        nxt = np.where(due, base + skip * period, state.next_perception_t)
+        nxt = advance(t, state.next_perception_t, due, period)  # phase-locked; missed slots dropped
         return replace(state, image=image, next_perception_t=nxt, perception_updates=state.perception_updates + due,
                        normalizer=NormalizerState(lo, hi))
 

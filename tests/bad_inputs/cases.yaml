@@ -69,6 +69,9 @@
 - id: negative_perception_rate
   args: [status, perception.rate_hz=-1]
   expect: ["perception.rate_hz must be > 0, got -1.0"]
+- id: perception_rates_disagree
+  args: [status, runtime.perception_hz=10]
+  expect: ["runtime.perception_hz=10.0 differs from perception.rate_hz=12.0"]
 - id: negative_dataset_rate
   args: [status, dataset.control_hz=-20]
   expect: ["dataset.control_hz must be > 0 Hz, got -20.0"]

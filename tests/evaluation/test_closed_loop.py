@@ -178,8 +178,11 @@ def test_the_controller_never_receives_xy_position(task):
     for obs in spy.seen:
         assert tuple(obs) == OBS_KEYS and not {"position", "x", "p", "state"} & set(obs)
         assert obs["velocity"].shape == (3, 3) and obs["quat"].shape == (3, 4) and obs["altitude"].shape == (3,)
-        assert obs["semantic"].shape == (3, 18, 32) and obs["image"].shape == (3, 3, 18, 32)
-        assert obs["image"].dtype == np.uint8
+        assert obs["semantic"] is None or obs["semantic"].shape == (3, 18, 32)
+        assert obs["image"].shape == (3, 3, 18, 32) and obs["image"].dtype == np.uint8
+    # 12 Hz perception inside the 20 Hz loop, phase-locked to t = 0: frames at 0, 1/12, 2/12, ... s, each on the
+    # first control step at or after it; the steps in between get no frame (and nothing is rendered for them).
+    assert [k for k, obs in enumerate(spy.seen) if obs["semantic"] is not None] == [0, 2, 4, 5, 7, 9]
     np.testing.assert_allclose(spy.seen[0]["altitude"], -x0[:, 2])
     assert spy.seen[0]["semantic"].max() > 0.5  # the query is in view at the start
 
@@ -249,6 +252,33 @@ def test_policy_runtime_adapter_flies(task):
     wrong = PolicyController(PolicyRuntime(SVNet(SVNetConfig(image_height=24, image_width=32)).eval()))
     with pytest.raises(EvaluationError, match="camera.width/height"):
         fly_trials(wrong, task, SETUP, p, x0, theta)
+
+
+def test_rendering_only_perception_steps_changes_nothing_for_the_policy(task):
+    """The policy runtime reads frames on its own 12 Hz clock: a loop that renders every 20 Hz step (perception
+    rate 20) and one that renders only the due steps (12, the default) must fly it identically."""
+    from dataclasses import replace
+
+    from singer_core.policy import PolicyRuntime, SVNet, SVNetConfig
+
+    torch.manual_seed(0)
+    net = SVNet(SVNetConfig(image_height=18, image_width=32, vision_pool=[2, 4], dropout=0.0)).eval()
+    p = params(duration_s=1.0)
+    x0, theta = sample_starts(task, SETUP, p, np.random.default_rng(5), 2)
+    class Recording(PolicyController):
+        def act(self, state, obs):
+            state, u = super().act(state, obs)
+            commands.append(u.copy())
+            return state, u
+
+    flown = []
+    for rate in (20.0, 12.0):
+        commands: list[np.ndarray] = []
+        setup = replace(SETUP, perception=replace(SETUP.perception, rate_hz=rate))
+        fly_trials(Recording(PolicyRuntime(net)), task, setup, p, x0, theta, name="policy")
+        flown.append(np.stack(commands))
+    assert flown[0].shape == flown[1].shape and len(flown[0]) > 5
+    np.testing.assert_array_equal(flown[0], flown[1])  # exact: a 10 Hz loop would differ (~1e-6 here)
 
 
 def test_bad_input_gives_clear_errors(task):
