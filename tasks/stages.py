@@ -12,6 +12,8 @@ import dataclasses
 import hashlib
 import json
 import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -52,6 +54,31 @@ VERSIONS = {
 # MPC problems at once crash the process (seen as a segfault in MPCExpert.__init__). Thread runners
 # therefore fly one rollout batch at a time per process; Dask workers are processes and run in parallel.
 _CASADI_LOCK = threading.Lock()
+
+# torch's intra-op thread count is process-global, and Prefect's thread pool runs several render stages at
+# once in one process: they share one pin (the first sets it, the last restores the count it found).
+_PIN_LOCK = threading.Lock()
+_pin: dict[str, int] = {"users": 0, "saved": 0}
+
+
+@contextmanager
+def torch_threads(n: int | None) -> Iterator[None]:
+    """Run the block with n torch CPU threads (None: leave the count alone), then restore it."""
+    if not n:
+        yield
+        return
+    with _PIN_LOCK:
+        if _pin["users"] == 0:
+            _pin["saved"] = torch.get_num_threads()
+        _pin["users"] += 1
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        with _PIN_LOCK:
+            _pin["users"] -= 1
+            if _pin["users"] == 0:
+                torch.set_num_threads(_pin["saved"])
 
 
 def stable_id(*parts: str) -> int:
@@ -341,15 +368,14 @@ def run_perceive(store: StageStore, scene: str, centroid: str, rollouts: str, p:
         _, scores = load_centroid(store, centroid)
         with np.load(store.path("rollouts", rollouts) / "rollouts.npz") as z:
             states = z["states"].astype(np.float64)
-        if threads:
-            torch.set_num_threads(threads)
         renderer = make_renderer(sc, render_camera(p.perception, p.camera), p.render, device)
         query = json.loads((store.path("centroid", centroid) / "centroid.json").read_text())["query"]
         backend = make_backend(p.perception, query, (p.camera.height, p.camera.width), device, clipseg=clipseg,
                                weights_digest=p.weights_digest)
         sim = torch.as_tensor(scores, dtype=torch.float32, device=renderer_device(renderer, device))
         if len(states):
-            images, semantic = perceive_sequences(backend, renderer, p.camera, states, sim)
+            with torch_threads(threads):
+                images, semantic = perceive_sequences(backend, renderer, p.camera, states, sim)
         else:
             images = np.zeros((0, 0, 3, p.camera.height, p.camera.width), np.uint8)
             semantic = np.zeros((0, 0, p.camera.height, p.camera.width), np.float32)
