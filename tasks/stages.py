@@ -55,30 +55,20 @@ VERSIONS = {
 # therefore fly one rollout batch at a time per process; Dask workers are processes and run in parallel.
 _CASADI_LOCK = threading.Lock()
 
-# torch's intra-op thread count is process-global, and Prefect's thread pool runs several render stages at
-# once in one process: they share one pin (the first sets it, the last restores the count it found).
-_PIN_LOCK = threading.Lock()
-_pin: dict[str, int] = {"users": 0, "saved": 0}
-
-
+# torch's CPU wheels parallelise with OpenMP, whose thread count is per calling thread: a stage run in one
+# of Prefect's pool threads must restore it, or the next stage that thread runs (evaluation, say) keeps it.
 @contextmanager
 def torch_threads(n: int | None) -> Iterator[None]:
-    """Run the block with n torch CPU threads (None: leave the count alone), then restore it."""
+    """Run the block with n torch CPU threads in this thread (None: leave the count alone), then restore it."""
     if not n:
         yield
         return
-    with _PIN_LOCK:
-        if _pin["users"] == 0:
-            _pin["saved"] = torch.get_num_threads()
-        _pin["users"] += 1
-        torch.set_num_threads(n)
+    saved = torch.get_num_threads()
+    torch.set_num_threads(n)
     try:
         yield
     finally:
-        with _PIN_LOCK:
-            _pin["users"] -= 1
-            if _pin["users"] == 0:
-                torch.set_num_threads(_pin["saved"])
+        torch.set_num_threads(saved)
 
 
 def stable_id(*parts: str) -> int:
