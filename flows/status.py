@@ -47,7 +47,7 @@ def explain(new_config: dict, new_upstream: dict, records: list[dict], stale_ups
     def distance(rec: dict) -> int:
         old = _leaves(rec.get("config", {}))
         ups = rec.get("upstream", {})
-        return sum(old.get(k) != v for k, v in new.items()) + sum(old.keys() - new.keys()) \
+        return sum(old.get(k) != v for k, v in new.items()) + len(old.keys() - new.keys()) \
             + sum(ups.get(k) != v for k, v in new_upstream.items())
 
     best = min(records, key=distance)
@@ -63,8 +63,34 @@ def explain(new_config: dict, new_upstream: dict, records: list[dict], stale_ups
     return "; ".join(parts) or "output missing"
 
 
+def _learn_and_eval(cfg: SingerConfig, dataset: str, slices: dict) -> list[tuple[str, str, str]]:
+    """(stage, key, label) of training, export, every evaluation split and the report; fills in their
+    (config slice, upstream keys) as their run functions record them."""
+    from flows.evaluate import _report_slice, _report_upstream, split_keys, split_slice
+    from flows.learn import learn_keys
+
+    keys = learn_keys(cfg, dataset)
+    slices[("train_history", keys["train_history"])] = ({"train": cfg.train}, {"dataset": dataset})
+    slices[("train_command", keys["train_command"])] = ({"train": cfg.train},
+                                                        {"dataset": dataset, "history": keys["train_history"]})
+    slices[("onnx", keys["onnx"])] = ({}, {"command": keys["train_command"]})
+    rows = [("train_history", keys["train_history"], "history encoder"),
+            ("train_command", keys["train_command"], "command policy"), ("onnx", keys["onnx"], "ONNX export")]
+    splits = split_keys(cfg, keys["onnx"])
+    for name, k in splits.items():
+        slices[("evaluate_split", k)] = (split_slice(cfg, name), {"onnx": keys["onnx"]})
+        rows.append(("evaluate_split", k, f"split {name}"))
+    from flows.evaluate import eval_key
+
+    report = eval_key(cfg, keys["onnx"])
+    slices[("evaluate", report)] = (_report_slice(cfg), _report_upstream(splits))
+    rows.append(("evaluate", report, "report"))
+    return rows
+
+
 def stage_status(cfg: SingerConfig) -> list[dict]:
-    """One row per stage instance of the generation DAG: stage, label, key, state, why."""
+    """One row per stage instance of the whole DAG (generation, training, export, evaluation splits, report):
+    stage, label, key, state, why."""
     from tasks import stages as S
 
     store = StageStore(Path(cfg.paths.artifacts))
@@ -89,11 +115,12 @@ def stage_status(cfg: SingerConfig) -> list[dict]:
                                      {"rollouts": rk, "perceive": pk})
     shards = [s for tp in plan.targets for s in tp.shards]
     slices[("dataset", plan.dataset)] = ({"dataset": cfg.dataset}, {f"shard{i:05d}": k for i, k in enumerate(shards)})
+    later = _learn_and_eval(cfg, plan.dataset, slices)
 
     stale: set[str] = set()
     rows = []
     cache: dict[str, list[dict]] = {}
-    for stage, key, label in plan.stage_keys():
+    for stage, key, label in [*plan.stage_keys(), *later]:
         config, upstream = slices[(stage, key)]
         if store.done(stage, key):
             rows.append({"stage": stage, "label": label, "key": key, "state": "fresh", "why": "cached"})

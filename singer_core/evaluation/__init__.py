@@ -2,7 +2,8 @@
 
 `closed_loop` flies controllers (the SV-Net runtime through `PolicyController`, the classical
 baseline) on on-board observations only; `metrics` turns trials into rates; `report` writes the
-JSON, markdown table, figures and video (it imports matplotlib and imageio lazily).
+JSON, markdown table, figures and video (it imports matplotlib and imageio lazily); `trials_io` keeps
+flown trials on disk between the per-split stages and the report.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from singer_core.evaluation.closed_loop import (
     observation,
     prepare_task,
     sample_starts,
+    split_seed,
 )
 from singer_core.evaluation.metrics import FLAGS, MetricsError, Rate, summarize, summarize_group, wilson_interval
 from singer_core.evaluation.report import (
@@ -39,6 +41,7 @@ from singer_core.evaluation.report import (
     write_report,
     write_video,
 )
+from singer_core.evaluation.trials_io import load_trials, save_trials
 
 __all__ = [
     "FAILURE_OUTCOMES",
@@ -61,12 +64,15 @@ __all__ = [
     "classify",
     "evaluate",
     "fly_trials",
+    "load_trials",
     "markdown_table",
     "observation",
     "plot_outcomes",
     "plot_trajectories",
     "prepare_task",
     "sample_starts",
+    "save_trials",
+    "split_seed",
     "summarize",
     "summarize_group",
     "wilson_interval",

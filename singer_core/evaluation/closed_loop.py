@@ -21,6 +21,7 @@ Outcomes partition the trials, in priority order (`OUTCOMES`):
 
 from __future__ import annotations
 
+import hashlib
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -425,6 +426,11 @@ def fly_trials(controller: Controller, task: EvalTask, setup: FlightSetup, param
     return results
 
 
+def split_seed(name: str) -> int:
+    """A split's own seed stream, from its name: evaluating a split alone or with others gives the same starts."""
+    return int.from_bytes(hashlib.sha256(name.encode()).digest()[:4], "little")
+
+
 def evaluate(controllers: Mapping[str, Controller], splits: Mapping[str, Sequence[EvalTask]], setup: FlightSetup,
              params: EvalParams, progress: Callable[[str], None] | None = None) -> list[TrialResult]:
     """Fly params.trials_per_split trials per split and controller; the same starts and θ for every controller.
@@ -444,7 +450,7 @@ def evaluate(controllers: Mapping[str, Controller], splits: Mapping[str, Sequenc
 
         c = setup.perception.clipseg
         clipseg = load_clipseg(c.weights, "cpu" if c.engine == "onnx" else setup.device)
-    for s_idx, (split, tasks) in enumerate(splits.items()):
+    for split, tasks in splits.items():
         if not tasks:
             raise EvaluationError(f"split '{split}' has no targets; list at least one {{scene, query}} in eval.splits")
         per_task = [params.trials_per_split // len(tasks) + (j < params.trials_per_split % len(tasks))
@@ -453,7 +459,7 @@ def evaluate(controllers: Mapping[str, Controller], splits: Mapping[str, Sequenc
         for t_idx, (task, n) in enumerate(zip(tasks, per_task)):
             if n == 0:
                 continue
-            rng = np.random.default_rng(np.random.SeedSequence(params.seed, spawn_key=(s_idx, t_idx)))
+            rng = np.random.default_rng(np.random.SeedSequence(params.seed, spawn_key=(split_seed(split), t_idx)))
             x0, theta = sample_starts(task, setup, params, rng, n)
             if id(task.scene) not in renderers:  # one renderer per scene, shared by its targets
                 renderers[id(task.scene)] = make_renderer(task.scene, setup.camera, setup.render, setup.device)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -238,6 +239,32 @@ def test_reports_write_valid_files(flown, task, tmp_path: Path):
     mp4 = Path(files["video"][0]).read_bytes()
     assert len(mp4) > 1000 and mp4[4:8] == b"ftyp"
     assert "| easy | baseline |" in markdown_table(summarize(flown))
+
+
+def test_trials_round_trip_through_disk_without_pickles(flown, tmp_path: Path):
+    from singer_core.evaluation import load_trials, save_trials
+
+    save_trials(flown, tmp_path)
+    back = load_trials(tmp_path)
+    assert len(back) == len(flown) and any(t.video_rgb is not None for t in back)
+    for a, b in zip(flown, back):
+        for f in dataclasses.fields(a):
+            x, y = getattr(a, f.name), getattr(b, f.name)
+            if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+                assert x is not None and y is not None and x.dtype == y.dtype, f.name
+                np.testing.assert_array_equal(x, y)
+            else:
+                assert x == y, f.name
+    with np.load(tmp_path / "trials.npz", allow_pickle=False) as z:
+        assert all(z[k].dtype != object for k in z.files)
+
+
+def test_a_split_alone_flies_the_same_starts_as_with_others(task):
+    hover = {"hover": Hover()}
+    both = evaluate(hover, {"easy": [task], "hard": [task]}, SETUP, params(trials_per_split=2, duration_s=0.2))
+    alone = evaluate(hover, {"hard": [task]}, SETUP, params(trials_per_split=2, duration_s=0.2))
+    np.testing.assert_array_equal([t.positions[0] for t in both if t.split == "hard"], [t.positions[0] for t in alone])
+    assert not np.array_equal(both[0].positions[0], alone[0].positions[0])  # each split has its own seed stream
 
 
 def test_policy_runtime_adapter_flies(task):

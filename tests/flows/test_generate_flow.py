@@ -39,12 +39,18 @@ def test_cache_behaviour_across_config_changes(flow, tmp_path):
     assert set(computed(rnd)) == {"rollouts", "perceive", "shard", "dataset"}
     assert rnd["dataset_key"] != first["dataset_key"]
     # ... and `singer status` predicted exactly that set.
+    from flows.evaluate import learn_and_evaluate_keys
+    from flows.learn import learn_keys
     from flows.plan import plan_generate
 
-    plan = plan_generate(load_config(change))
+    cfg = load_config(change)
+    plan = plan_generate(cfg)
     downstream = {(st, k) for st, k, _ in plan.stage_keys() if st in {"rollouts", "perceive", "shard", "dataset"}}
-    assert predicted == downstream
-    assert sum(rnd["stages"][s]["computed"] for s in rnd["stages"]) == len(predicted)
+    keys = learn_keys(cfg, plan.dataset)
+    later = {(st.split(":")[0], k) for st, k in {**keys, **learn_and_evaluate_keys(cfg, keys)}.items()}
+    assert {st for st, _ in later} == {"train_history", "train_command", "onnx", "evaluate_split", "evaluate"}
+    assert predicted == downstream | later  # training, export, each split and the report follow the new dataset
+    assert sum(rnd["stages"][s]["computed"] for s in rnd["stages"]) == len(downstream)
 
     # A new query adds its own centroid / tree / trajectories / rollouts / shards; existing ones are reused.
     add = SMOKE + art + ["queries.targets=[{scene: office, query: office chair},{scene: office, query: potted plant}]"]

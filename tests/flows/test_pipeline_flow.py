@@ -1,4 +1,5 @@
-"""The whole pipeline on the smoke preset: a training-only change re-runs training, export and evaluation only."""
+"""The whole pipeline on the smoke preset: a training-only change re-runs training, export and evaluation only;
+adding an evaluation split flies only that split (and the report)."""
 
 from __future__ import annotations
 
@@ -32,3 +33,12 @@ def test_training_change_reruns_only_training_export_and_evaluation(pipeline):
     runs = mlflow.search_runs(experiment_names=["singer"])
     assert len(runs) == 6  # 2 x (train_history, train_command, evaluate)
     assert set(runs["params.train.lr"]) == {"0.0001", "0.0003"}
+
+    assert first["evaluate"]["splits"].keys() == {"easy"} and not changed["evaluate"]["splits"]["easy"]["cached"]
+    two = "eval.splits=[{name: easy, targets: [{scene: office, query: office chair}]}, " \
+          "{name: medium, targets: [{scene: office, query: potted plant}]}]"
+    more = flow(ov + ["train.lr=3e-4", two])
+    assert all(d["computed"] == 0 for d in more["stages"].values()) and all(d["cached"] for d in more["learn"].values())
+    assert more["evaluate"]["splits"]["easy"] == changed["evaluate"]["splits"]["easy"] | {"cached": True}
+    assert not more["evaluate"]["splits"]["medium"]["cached"] and not more["evaluate"]["cached"]
+    assert more["evaluate"]["trials"] == 8 and "| medium | policy |" in more["evaluate"]["table"]
