@@ -85,6 +85,7 @@ def run_evaluate_split(cfg: SingerConfig, onnx: str, name: str) -> dict:
     from singer_core.policy.export import onnx_session
     from singer_core.policy.runtime import PolicyRuntime
     from singer_core.semantics import make_encoder
+    from tasks.stages import torch_threads
 
     store = StageStore(cfg.paths.artifacts)
     key = split_key(cfg, onnx, name)
@@ -102,7 +103,8 @@ def run_evaluate_split(cfg: SingerConfig, onnx: str, name: str) -> dict:
         controllers = {"policy": PolicyController(PolicyRuntime(session, cfg.runtime)),
                        "baseline": BaselineController(cfg.baseline, cfg.drone, cfg.camera)}
         setup = FlightSetup(cfg.drone, cfg.camera, cfg.render, cfg.sim, cfg.perception, cfg.randomization, cfg.device)
-        trials = evaluate(controllers, {name: tasks}, setup, cfg.eval)
+        with torch_threads(cfg.runner.threads_per_worker):  # splits fly side by side, as the render stages do
+            trials = evaluate(controllers, {name: tasks}, setup, cfg.eval)
         save_trials(trials, tmp)
         rates = {ctrl: {o: r["rate"] for o, r in m["outcomes"].items()} for ctrl, m in summarize(trials)[name].items()}
         return {"split": name, "trials": len(trials), "outcome_rates": rates}
