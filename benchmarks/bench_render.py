@@ -2,6 +2,7 @@
 
     python -m benchmarks.bench_render                       # 20k-Gaussian random room, policy camera
     python -m benchmarks.bench_render --scene conf/scene/living_room.yaml --batches 1 16
+    python -m benchmarks.bench_render --scene conf/scene/office.yaml --threads 1 --compositor torch numba
 
 Prints ms/frame and frames/s per backend and batch size. Timings are the median of --repeats passes
 over --frames poses (after one warm-up pass); on a shared CPU box, compare runs made back to back.
@@ -22,6 +23,7 @@ import torch
 
 from singer_core.geometry import quat_from_euler, quat_from_rotmat
 from singer_core.render import CameraParams, RenderParams, make_renderer
+from singer_core.render.params import CPU_COMPOSITORS
 from singer_core.scene.gaussian_scene import GaussianScene, rgb_to_sh_dc
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
@@ -146,11 +148,14 @@ def run(
     repeats: int = 3,
     threads: int | None = None,
     seed: int = 0,
+    compositors: tuple[str, ...] | list[str] | None = None,
 ) -> dict:
     """Time every backend this machine has (torch-cpu; torch-cuda and gsplat with CUDA) on one scene and pose set.
 
     Shared by this script and `singer bench render`; prints one row per (backend, batch) as it goes and
     returns {"scene", "gaussians", "sh_degree", "camera", "threads", "sec_per_frame": {backend: {batch: s}}}.
+    compositors: CPU compositors to time, each as its own backend row "torch-cpu-<name>" (default: only the
+    render yaml's, as "torch-cpu").
     torch's thread count is restored afterwards, so a caller's later work is not affected.
     """
     from omegaconf import OmegaConf
@@ -169,16 +174,18 @@ def run(
             f"{camera.height} hfov {camera.hfov_deg} deg; torch {torch.__version__}, {torch.get_num_threads()} threads"
         )
         setups = [("torch-cpu", params, "cpu")]
+        if compositors:
+            setups = [(f"torch-cpu-{name}", replace(params, cpu_compositor=name), "cpu") for name in compositors]
         if torch.cuda.is_available():
             setups += [("torch-cuda", params, "cuda"), ("gsplat", replace(params, backend="gsplat", tile_size=16), "cuda")]
         results: dict[str, dict[int, float]] = {}
-        print(f"{'backend':>11} {'batch':>6} {'ms/frame':>9} {'frames/s':>9}")
+        print(f"{'backend':>15} {'batch':>6} {'ms/frame':>9} {'frames/s':>9}")
         for name, p, device in setups:
             renderer = make_renderer(scene, camera, p, device)
             for b in batches:
                 sec = time_render(renderer, poses.to(device), b, repeats)
                 results.setdefault(name, {})[b] = sec
-                print(f"{name:>11} {b:>6} {sec * 1e3:>9.2f} {1.0 / sec:>9.1f}")
+                print(f"{name:>15} {b:>6} {sec * 1e3:>9.2f} {1.0 / sec:>9.1f}")
         return {
             "scene": scene.name, "gaussians": scene.num_gaussians, "sh_degree": scene.sh_degree,
             "camera": [camera.width, camera.height, camera.hfov_deg], "threads": torch.get_num_threads(),
@@ -200,9 +207,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's choice)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--compositor", nargs="+", choices=CPU_COMPOSITORS, help="CPU compositors to time (default: the yaml)")
     args = ap.parse_args(argv)
     res = run(args.scene, args.gaussians, args.sh_degree, args.camera, args.render, args.batches, args.frames,
-              args.repeats, args.threads, args.seed)["sec_per_frame"]
+              args.repeats, args.threads, args.seed, args.compositor)["sec_per_frame"]  # fmt: skip
     if "gsplat" in res:
         for b in args.batches:
             print(f"batch {b}: torch-cuda / gsplat time ratio {res['torch-cuda'][b] / res['gsplat'][b]:.2f}")

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from singer_core.errors import ConfigError
 
 BACKENDS = ("torch", "gsplat")
+CPU_COMPOSITORS = ("numba", "torch")
 
 # gsplat 1.5 hard-codes these in its rasteriser (RasterizeToPixels3DGSFwd.cu, Common.h); the gsplat
 # backend refuses other values rather than silently ignoring them.
@@ -34,6 +35,9 @@ class RenderParams:
         effective plane is max(camera.near, near_plane)
     background: [3] rgb composited behind the splats (not behind depth or channels)
     max_batch: poses rendered per internal chunk; bigger batches are split, bounding peak memory
+    cpu_compositor: how the torch backend composites on CPU: "numba" (per-pixel loop that stops each pixel
+        once opaque; singer_core/render/cpu_composite.py) or "torch" (the dense reference it is tested
+        against, also what runs on CUDA)
     """
 
     backend: str = "torch"
@@ -46,6 +50,7 @@ class RenderParams:
     near_plane: float = 0.05
     background: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     max_batch: int = 16
+    cpu_compositor: str = "numba"
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -58,7 +63,7 @@ class RenderParams:
             raise ConfigError(
                 f"render.alpha_min/alpha_max must satisfy 0 < alpha_min < alpha_max < 1, "
                 f"got {self.alpha_min}, {self.alpha_max}"
-            )
+            )  # fmt: skip
         if not 0.0 < self.transmittance_min < 1.0:
             raise ConfigError(f"render.transmittance_min must be in (0, 1), got {self.transmittance_min}")
         if not 1.0 <= self.radius_sigma <= 6.0:
@@ -69,3 +74,6 @@ class RenderParams:
             raise ConfigError(f"render.background must be 3 values in [0, 1], got {list(self.background)}")
         if self.max_batch < 1:
             raise ConfigError(f"render.max_batch must be >= 1, got {self.max_batch}")
+        if self.cpu_compositor not in CPU_COMPOSITORS:
+            valid = list(CPU_COMPOSITORS)
+            raise ConfigError(f"render.cpu_compositor must be one of {valid}, got '{self.cpu_compositor}'")

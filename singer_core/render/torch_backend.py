@@ -14,6 +14,9 @@ up to float rounding (tests/render/test_gsplat_backend.py checks PSNR >= 40 dB):
    transmittance_min (the Gaussian that would cross it is excluded, as in gsplat). Transmittance is
    a cumulative product of (1 - alpha) along each tile's depth-sorted pairs; tiles of similar load are
    padded into dense [tiles, pixels, pairs] blocks so that scan is one cumprod and the colour sum a bmm.
+   On CPU the default (`render.cpu_compositor=numba`) is instead a numba loop with the same arithmetic
+   that stops each pixel once it is opaque (cpu_composite.py); this dense version stays for CUDA and as
+   its reference.
 
 Pixel centres are at (i + 0.5, j + 0.5). Outputs follow `RenderOutput`.
 """
@@ -55,7 +58,7 @@ def covariance_from_quat_scale(quats_xyzw: torch.Tensor, scales: torch.Tensor) -
             2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
         ],
         dim=-1,
-    ).reshape(-1, 3, 3)
+    ).reshape(-1, 3, 3)  # fmt: skip
     m = rot * scales[:, None, :]
     return m @ m.transpose(1, 2)
 
@@ -98,6 +101,12 @@ class TorchSplatRenderer:
         self._rgb0 = (SH_C0 * self.sh[:, 0] + 0.5).clamp_min(0.0) if self.sh_degree == 0 else None
         self.background = torch.as_tensor(params.background, dtype=f32, device=dev)
         self._evals_per_chunk = EVALS_PER_CHUNK.get(dev.type, EVALS_PER_CHUNK["cuda"])
+        self._composite_fn = self._composite
+        if dev.type == "cpu" and params.cpu_compositor == "numba":
+            from singer_core.render import cpu_composite  # imports numba: only where it is used
+
+            self._numba_composite = cpu_composite.composite
+            self._composite_fn = self._composite_numba
 
         # Image and tile geometry.
         self.width, self.height = camera.width, camera.height
@@ -151,7 +160,7 @@ class TorchSplatRenderer:
             geom = torch.cat([u[:, None], v[:, None], conic, torch.log(self.opacities[gidx])[:, None]], dim=1)
             row, key = self._bin(bidx, u, v, rx, ry)
             if row.numel():
-                self._composite(out, row, key, geom, feats)
+                self._composite_fn(out, row, key, geom, feats)
         out = out.view(b, ty_n, tx_n, ts, ts, n_feat).permute(0, 1, 3, 2, 4, 5)
         return out.reshape(b, ty_n * ts, tx_n * ts, n_feat)[:, : self.height, : self.width]
 
@@ -198,7 +207,9 @@ class TorchSplatRenderer:
         keep = torch.nonzero(ok, as_tuple=True)[0]
         if keep.numel() == 0:
             return None
-        keep = keep[torch.argsort(z[keep])]  # front to back; the tile sort below is stable
+        # Front to back; the tile sort below is stable. Stable here too, so Gaussians at exactly equal depth
+        # (procedural surfels seen square-on) keep (camera, index) order whatever else is in the batch.
+        keep = keep[torch.argsort(z[keep], stable=True)]
         inv = 1.0 / det[keep]
         conic = torch.stack([c[keep] * inv, -bb[keep] * inv, a[keep] * inv], dim=-1)  # [M, 3]
         return bidx[keep], gidx[keep], u[keep], v[keep], z[keep], conic, rx[keep], ry[keep]
@@ -241,6 +252,14 @@ class TorchSplatRenderer:
         key = (tab[2] + k + k_div_w.mul_(tx_n - wf).to(torch.int32)).to(itype)
         key, order = torch.sort(key, stable=True)
         return row[order], key
+
+    def _composite_numba(
+        self, out: torch.Tensor, row: torch.Tensor, key: torch.Tensor, geom: torch.Tensor, feats: torch.Tensor
+    ) -> None:
+        """`_composite`'s result from the numba CPU kernels, each pixel stopping once opaque (cpu_composite.py)."""
+        p = self.params
+        tiles = (self.tiles_x, self.tiles_y, self.tile_size)
+        self._numba_composite(out, row, key, geom, feats, tiles, (p.alpha_min, p.alpha_max, p.transmittance_min))
 
     def _composite(self, out, row, key, geom, feats) -> None:
         """Front-to-back compositing of the sorted pairs into out [tiles, ts*ts, F] (in place).

@@ -1,0 +1,210 @@
+"""Numba CPU compositor for `TorchSplatRenderer` (`render.cpu_compositor=numba`, the CPU default).
+
+Why: the torch compositor pads every tile to a dense [pixels, pairs] block and evaluates all of it,
+long after a pixel is opaque. Here each tile walks its depth-sorted pairs once, evaluates its ts*ts
+pixels for each pair, skips pixels that have stopped and leaves the tile when all of them have; most
+indoor pixels saturate on a wall within a few dozen pairs.
+
+The arithmetic is the torch compositor's, op for op in float32 (`TorchSplatRenderer._composite` is the
+reference; tests/render/test_numba_compositor.py checks they agree):
+
+    dx, dy = (u - tile x0) - (i + 0.5), (v - tile y0) - (j + 0.5)            gaussian minus pixel centre
+    alpha = min(alpha_max, exp(qy + dx h)), h = -0.5 a dx - b dy, qy = -0.5 c dy^2 + log opacity
+    alpha <= alpha_min: skipped (torch's `threshold_` keeps only alpha > alpha_min)
+    T_after = T_before (1 - alpha) <= transmittance_min: the pair adds nothing and the pixel stops
+    out[tile, pixel, :] += T_before alpha feats[gaussian, :]
+
+torch.cumprod on CPU keeps its running product in float64 and rounds each prefix to float32, so T here
+is a float64 product of float32 (1 - alpha) factors, rounded to float32 where it is used. What is left
+to differ is exp (libm's expf against torch's SLEEF, ~1 ulp) and the order of the feature sums (one
+pair after another here, a bmm there): on the office scene at most 5e-7 in rgb and alpha, 6e-6 m in depth.
+Each pixel's sum runs in a fixed order whatever the batch or thread count, so results are bit-identical
+across both.
+
+Threads follow torch.get_num_threads() (the factory pins it per worker). One thread runs the serial
+kernel, compiled nogil, so several Python threads (Prefect's task pool) can render at once. More threads
+run the prange kernel. numba picks its threading layer at the first parallel call: 'omp' here (no TBB
+installed), which is thread-safe, but 'workqueue' where no OpenMP runtime is found, and workqueue aborts
+on parallel launches from two threads at once. So parallel launches are serialised by a process-level
+lock (`_PARALLEL_LOCK`) whatever the layer; that also keeps two renders from oversubscribing the cores.
+
+Compilation is cached on disk (`cache=True`): next to this file (singer_core/render/__pycache__, i.e. in
+the checkout for the editable install), else in numba's user-wide cache dir, else (nothing writable) not
+at all, with a warning. Measured on the 2-core CPU box (numba 0.68.1): cold, the serial kernel compiles
+in 2.4 s and the parallel one in 1.7 s, once per machine and source version; a warm process pays numba's
+import (0.3-0.4 s) and 0.6 s at its first call (numba's runtime start-up and the cache load), then 0.01 s
+for the other kernel.
+"""
+
+from __future__ import annotations
+
+import threading
+import warnings
+from collections.abc import Callable
+
+import numba
+import numpy as np
+import torch
+from numba import prange
+
+_PARALLEL_LOCK = threading.Lock()  # one parallel launch at a time per process (see the module docstring)
+
+
+def _jit(**options) -> Callable:
+    """numba.njit with cache=True, falling back to no cache when no cache directory is writable.
+
+    numba raises at decoration time when neither the source tree nor its user-wide cache dir can be
+    written (read-only install and home); rendering should still work then, only compiling each run.
+    """
+
+    def wrap(fn: Callable) -> Callable:
+        try:
+            return numba.njit(cache=True, **options)(fn)
+        except RuntimeError as e:  # "cannot cache function ...: no locator available"
+            warnings.warn(f"numba compositor: on-disk cache unavailable ({e}); compiling on every run", stacklevel=2)
+            return numba.njit(cache=False, **options)(fn)
+
+    return wrap
+
+
+@_jit(nogil=True)
+def _tile_starts(key: np.ndarray, n_tiles: int) -> np.ndarray:
+    """key: [P] tile key of each pair, sorted -> [n_tiles + 1] start of each tile's run of pairs."""
+    starts = np.zeros(n_tiles + 1, np.int64)
+    for k in range(key.shape[0]):
+        starts[key[k] + 1] += 1
+    for t in range(n_tiles):
+        starts[t + 1] += starts[t]
+    return starts
+
+
+@_jit(nogil=True)
+def _composite_tile(
+    out: np.ndarray, tile: int, lo: int, hi: int, row: np.ndarray, geom: np.ndarray, feats: np.ndarray,
+    tiles_x: int, tiles_y: int, ts: int, alpha_min: np.float32, alpha_max: np.float32, t_min: np.float32,
+    trans: np.ndarray, la: np.ndarray,
+) -> None:  # fmt: skip
+    """Composite pairs lo..hi (front to back) into out[tile]'s ts*ts pixels.
+
+    trans: [ts*ts] float64 scratch (running transmittance; 0 once the pixel has stopped); la: [ts*ts] float32
+    scratch (log alpha of the current pair). Most pairs reach alpha_min at only a few of the tile's pixels,
+    so log alpha is computed for all of them in a branch-free loop first, and exp runs only where
+    log alpha > log(alpha_min) - 1e-3: below that exp(log alpha) < alpha_min even with exp's rounding,
+    so the skip is exactly torch's `alpha <= alpha_min`.
+    """
+    npix = ts * ts
+    n_feat = feats.shape[1]
+    half = np.float32(0.5)
+    neg_half = np.float32(-0.5)
+    one = np.float32(1.0)
+    la_cut = np.float32(np.log(np.float64(alpha_min)) - 1e-3)
+    ox = np.float32((tile % tiles_x) * ts)
+    oy = np.float32((tile // tiles_x) % tiles_y * ts)
+    for p in range(npix):
+        trans[p] = 1.0
+    live = npix
+    for k in range(lo, hi):
+        g = row[k]
+        gx = geom[g, 0] - ox
+        gy = geom[g, 1] - oy
+        a, b, log_o = geom[g, 2], geom[g, 3], geom[g, 5]
+        hc = neg_half * geom[g, 4]
+        hit = False
+        for j in range(ts):
+            dy = gy - (np.float32(j) + half)
+            qy = (dy * dy) * hc + log_o
+            bdy = dy * b
+            for i in range(ts):
+                dx = gx - (np.float32(i) + half)
+                h = (dx * a) * neg_half - bdy
+                v = qy + dx * h
+                la[j * ts + i] = v
+                hit |= v > la_cut
+        if not hit:
+            continue
+        for p in range(npix):
+            t_before = trans[p]
+            if la[p] <= la_cut or t_before == 0.0:
+                continue
+            alpha = np.exp(la[p])
+            if alpha > alpha_max:
+                alpha = alpha_max
+            if alpha <= alpha_min:
+                continue
+            t_after = t_before * np.float64(one - alpha)
+            if np.float32(t_after) <= t_min:  # torch's t_after > transmittance_min mask, in float32
+                trans[p] = 0.0
+                live -= 1
+                continue
+            w = np.float32(t_before) * alpha
+            for f in range(n_feat):
+                out[tile, p, f] += w * feats[g, f]
+            trans[p] = t_after
+        if live == 0:
+            break
+
+
+@_jit(nogil=True)
+def _composite_serial(
+    out: np.ndarray, row: np.ndarray, key: np.ndarray, geom: np.ndarray, feats: np.ndarray, tiles_x: int,
+    tiles_y: int, ts: int, alpha_min: np.float32, alpha_max: np.float32, t_min: np.float32,
+) -> None:  # fmt: skip
+    """All tiles in order on the calling thread (no GIL held)."""
+    starts = _tile_starts(key, out.shape[0])
+    trans = np.empty(ts * ts, np.float64)
+    la = np.empty(ts * ts, np.float32)
+    for t in range(out.shape[0]):
+        if starts[t + 1] > starts[t]:
+            _composite_tile(out, t, starts[t], starts[t + 1], row, geom, feats, tiles_x, tiles_y, ts,
+                            alpha_min, alpha_max, t_min, trans, la)  # fmt: skip
+
+
+@_jit(nogil=True, parallel=True)
+def _composite_parallel(
+    out: np.ndarray, row: np.ndarray, key: np.ndarray, geom: np.ndarray, feats: np.ndarray, tiles_x: int,
+    tiles_y: int, ts: int, alpha_min: np.float32, alpha_max: np.float32, t_min: np.float32, n_workers: int,
+) -> None:  # fmt: skip
+    """Tiles dealt round-robin to n_workers prange iterations (one per thread): neighbouring tiles cost alike,
+    so the loads even out. (n_workers is an argument: numba.get_num_threads() inside would defeat the cache.)"""
+    n_tiles = out.shape[0]
+    starts = _tile_starts(key, n_tiles)
+    for w in prange(n_workers):
+        trans = np.empty(ts * ts, np.float64)
+        la = np.empty(ts * ts, np.float32)
+        for t in range(w, n_tiles, n_workers):
+            if starts[t + 1] > starts[t]:
+                _composite_tile(out, t, starts[t], starts[t + 1], row, geom, feats, tiles_x, tiles_y, ts,
+                                alpha_min, alpha_max, t_min, trans, la)  # fmt: skip
+
+
+def composite(
+    out: torch.Tensor,
+    row: torch.Tensor,
+    key: torch.Tensor,
+    geom: torch.Tensor,
+    feats: torch.Tensor,
+    tiles: tuple[int, int, int],
+    limits: tuple[float, float, float],
+) -> None:
+    """Front-to-back compositing into out [tiles, ts*ts, F] (float32, CPU, contiguous; in place).
+
+    row, key: [P] visible-Gaussian row and tile key of each pair, sorted by (camera, tile, depth);
+    geom: [M, 6] (u, v, conic a, b, c, log opacity) px; feats: [M, F]; tiles: (tiles_x, tiles_y, tile_size);
+    limits: (alpha_min, alpha_max, transmittance_min).
+    """
+    args = (
+        out.numpy(),
+        row.numpy(),
+        key.to(torch.int32).numpy(),  # one compiled signature whatever key width _bin chose
+        geom.contiguous().numpy(),
+        feats.contiguous().numpy(),
+        *tiles,
+        *(np.float32(x) for x in limits),  # float32 like torch's scalar arguments
+    )
+    n = min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS)
+    if n <= 1:
+        _composite_serial(*args)
+        return
+    with _PARALLEL_LOCK:
+        numba.set_num_threads(n)
+        _composite_parallel(*args, n)
