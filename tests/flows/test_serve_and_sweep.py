@@ -35,10 +35,13 @@ def test_serve_registers_a_deployment_that_runs_with_its_trigger_parameters(smok
     served = [*SMOKE, f"paths.artifacts={tmp_path / 'served'}"]  # the deployment's defaults: an empty root
     log = open(tmp_path / "serve.out", "w+")
     # The runner polls for scheduled runs every 10 s by default.
-    # PYTHONFAULTHANDLER: a SIGABRT makes it print every thread's stack (see the shutdown below).
+    # PYTHONFAULTHANDLER: a SIGABRT makes it print every thread's stack (see the shutdown below). An ignored SIGINT
+    # is inherited through exec, and Python then installs no KeyboardInterrupt handler: give the child the terminal's
+    # default, whatever this test process was left with.
+    sigint = signal.getsignal(signal.SIGINT)
     serve = subprocess.Popen([sys.executable, "-m", "flows.cli", "serve", *served], cwd=ROOT,
                              env=singer_env(PREFECT_RUNNER_POLL_FREQUENCY="1", PYTHONFAULTHANDLER="1"), stdout=log,
-                             stderr=subprocess.STDOUT)
+                             stderr=subprocess.STDOUT, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deployment, deadline = None, time.time() + 180
         with get_client(sync_client=True) as client:
@@ -79,8 +82,8 @@ def test_serve_registers_a_deployment_that_runs_with_its_trigger_parameters(smok
                 serve.wait(20)
             kept = Path(tempfile.gettempdir()) / f"singer-serve-hang-{serve.pid}.log"
             shutil.copy(tmp_path / "serve.out", kept)
-            warnings.warn(f"singer serve did not exit within 60 s of Ctrl-C; its output and thread stacks: {kept}",
-                          stacklevel=1)
+            warnings.warn(f"singer serve did not exit within 60 s of Ctrl-C; its output and thread stacks: {kept} "
+                          f"(this test process's SIGINT handler: {sigint})", stacklevel=1)
         log.close()
 
 
