@@ -205,6 +205,19 @@ def _print_learn(summary: dict) -> None:
         typer.echo(f"{st:<16} {state:<9} {extra}  mlflow run {d.get('mlflow_run_id', '-')}")
 
 
+def _print_evaluation(ev: dict) -> None:
+    """Computed or cached: each split's flights, then the report; then the table."""
+    for name, d in (ev.get("splits") or {}).items():
+        typer.echo(f"{'evaluate_split':<16} {'cached' if d['cached'] else 'computed':<9} split {name}")
+    if ev.get("key"):
+        typer.echo(f"{'evaluate':<16} {'cached' if ev.get('cached') else 'computed':<9} report, {ev.get('trials', 0)} "
+                   f"trials  mlflow run {ev.get('mlflow_run_id', '-')}")
+    if ev.get("table"):
+        typer.echo(ev["table"])
+    if ev.get("report"):
+        typer.echo(f"report: {ev['report']}")
+
+
 Multirun = Annotated[bool, typer.Option("-m", "--multirun", help="Sweep comma-separated override values.")]
 
 
@@ -232,11 +245,7 @@ def run(overrides: Overrides = None, multirun: Multirun = False) -> None:
         summary = pipeline_flow(overrides=ov, show_progress=sys.stderr.isatty())
         _print_generate(summary)
         _print_learn(summary["learn"])
-        ev = summary.get("evaluate") or {}
-        if ev.get("table"):
-            typer.echo(ev["table"])
-        if ev.get("report"):
-            typer.echo(f"report: {ev['report']}")
+        _print_evaluation(summary.get("evaluate") or {})
 
 
 @app.command()
@@ -258,9 +267,7 @@ def evaluate(overrides: Overrides = None) -> None:
     _prepare(overrides)
     from flows.evaluate import evaluate_flow
 
-    ev = evaluate_flow(overrides=list(overrides or []), show_progress=sys.stderr.isatty())
-    typer.echo(ev["table"])
-    typer.echo(f"report: {ev['report']}  (mlflow run {ev.get('mlflow_run_id', '-')})")
+    _print_evaluation(evaluate_flow(overrides=list(overrides or []), show_progress=sys.stderr.isatty()))
 
 
 @app.command()
