@@ -203,13 +203,24 @@ def scene_names() -> list[str]:
     return sorted(p.stem for p in (CONF_DIR / "scene").glob("*.yaml"))
 
 
+_SPECS: dict[tuple[str, int, int], SceneSpec] = {}
+
+
 def load_scene_spec(name: str) -> SceneSpec:
-    """One scene's spec from conf/scene/NAME.yaml, validated against the schema."""
+    """One scene's spec from conf/scene/NAME.yaml, validated against the schema.
+
+    Kept per file version (path, mtime, size): stage keys read the specs of every scene they touch, and a
+    structured merge costs ~0.1 s. SceneSpec is frozen, so sharing one object is safe.
+    """
     path = CONF_DIR / "scene" / f"{name}.yaml"
     if not path.is_file():
         raise ConfigError(f"unknown scene '{name}'; shipped scenes: {', '.join(scene_names())}")
-    try:
-        node = OmegaConf.merge(OmegaConf.structured(SceneSpec), OmegaConf.load(path))
-        return OmegaConf.to_object(node)  # type: ignore[return-value]
-    except OmegaConfBaseException as e:
-        raise ConfigError(f"{path}: {_one_line(e)}") from e
+    st = path.stat()
+    version = (str(path), st.st_mtime_ns, st.st_size)
+    if version not in _SPECS:
+        try:
+            node = OmegaConf.merge(OmegaConf.structured(SceneSpec), OmegaConf.load(path))
+            _SPECS[version] = OmegaConf.to_object(node)  # type: ignore[assignment]
+        except OmegaConfBaseException as e:
+            raise ConfigError(f"{path}: {_one_line(e)}") from e
+    return _SPECS[version]

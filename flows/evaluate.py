@@ -66,15 +66,17 @@ def _report_upstream(splits: dict[str, str]) -> dict[str, str]:
     return {f"split:{name}": k for name, k in splits.items()}
 
 
-def eval_key(cfg: SingerConfig, onnx: str) -> str:
-    """Key of the report stage (named `evaluate`: its folder holds metrics.json and report.md)."""
-    return stage_key("evaluate", VERSION, _report_slice(cfg), _report_upstream(split_keys(cfg, onnx)))
+def eval_key(cfg: SingerConfig, onnx: str, splits: dict[str, str] | None = None) -> str:
+    """Key of the report stage (named `evaluate`: its folder holds metrics.json and report.md); splits: the
+    split keys when the caller has them already."""
+    return stage_key("evaluate", VERSION, _report_slice(cfg), _report_upstream(splits or split_keys(cfg, onnx)))
 
 
 def learn_and_evaluate_keys(cfg: SingerConfig, learn_keys: dict) -> dict:
     """{"evaluate_split:<name>": key per split, "evaluate": the report's key}."""
     splits = split_keys(cfg, learn_keys["onnx"])
-    return {**{f"evaluate_split:{n}": k for n, k in splits.items()}, "evaluate": eval_key(cfg, learn_keys["onnx"])}
+    return {**{f"evaluate_split:{n}": k for n, k in splits.items()},
+            "evaluate": eval_key(cfg, learn_keys["onnx"], splits)}
 
 
 def run_evaluate_split(cfg: SingerConfig, onnx: str, name: str) -> dict:
@@ -85,7 +87,7 @@ def run_evaluate_split(cfg: SingerConfig, onnx: str, name: str) -> dict:
     from singer_core.policy.export import onnx_session
     from singer_core.policy.runtime import PolicyRuntime
     from singer_core.semantics import make_encoder
-    from tasks.stages import torch_threads
+    from singer_core.threads import torch_threads
 
     store = StageStore(cfg.paths.artifacts)
     key = split_key(cfg, onnx, name)
@@ -123,7 +125,7 @@ def run_evaluate(cfg: SingerConfig, onnx: str, resolved: dict) -> dict:
 
     store = StageStore(cfg.paths.artifacts)
     splits = split_keys(cfg, onnx)
-    key = eval_key(cfg, onnx)
+    key = eval_key(cfg, onnx, splits)
     if store.done("evaluate", key):
         return store.record("evaluate", key)
     missing = [n for n, k in splits.items() if not store.done("evaluate_split", k)]

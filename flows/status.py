@@ -66,7 +66,7 @@ def explain(new_config: dict, new_upstream: dict, records: list[dict], stale_ups
 def _learn_and_eval(cfg: SingerConfig, dataset: str, slices: dict) -> list[tuple[str, str, str]]:
     """(stage, key, label) of training, export, every evaluation split and the report; fills in their
     (config slice, upstream keys) as their run functions record them."""
-    from flows.evaluate import _report_slice, _report_upstream, split_keys, split_slice
+    from flows.evaluate import _report_slice, _report_upstream, eval_key, split_keys, split_slice
     from flows.learn import learn_keys
 
     keys = learn_keys(cfg, dataset)
@@ -80,9 +80,7 @@ def _learn_and_eval(cfg: SingerConfig, dataset: str, slices: dict) -> list[tuple
     for name, k in splits.items():
         slices[("evaluate_split", k)] = (split_slice(cfg, name), {"onnx": keys["onnx"]})
         rows.append(("evaluate_split", k, f"split {name}"))
-    from flows.evaluate import eval_key
-
-    report = eval_key(cfg, keys["onnx"])
+    report = eval_key(cfg, keys["onnx"], splits)
     slices[("evaluate", report)] = (_report_slice(cfg), _report_upstream(splits))
     rows.append(("evaluate", report, "report"))
     return rows
