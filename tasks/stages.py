@@ -12,8 +12,6 @@ import dataclasses
 import hashlib
 import json
 import threading
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,6 +33,7 @@ from singer_core.scene.spec import SceneSpec
 from singer_core.semantics import SemanticsParams, label_embeddings, locate, make_encoder, query_scores
 from singer_core.sim import SimParams, Simulator
 from singer_core.sim.rollouts import RandomizationParams, RolloutParams, randomized_rollouts
+from singer_core.threads import torch_threads
 from tasks.store import StageStore, stage_key
 
 # Bump a stage's version when its code changes what it writes: its key (and everything downstream) changes.
@@ -54,21 +53,6 @@ VERSIONS = {
 # MPC problems at once crash the process (seen as a segfault in MPCExpert.__init__). Thread runners
 # therefore fly one rollout batch at a time per process; Dask workers are processes and run in parallel.
 _CASADI_LOCK = threading.Lock()
-
-# torch's CPU wheels parallelise with OpenMP, whose thread count is per calling thread: a stage run in one
-# of Prefect's pool threads must restore it, or the next stage that thread runs (evaluation, say) keeps it.
-@contextmanager
-def torch_threads(n: int | None) -> Iterator[None]:
-    """Run the block with n torch CPU threads in this thread (None: leave the count alone), then restore it."""
-    if not n:
-        yield
-        return
-    saved = torch.get_num_threads()
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(saved)
 
 
 def stable_id(*parts: str) -> int:

@@ -22,6 +22,7 @@ import torch
 from singer_core.errors import SingerError, require
 from singer_core.policy.features import ONBOARD_DIM, history_dim
 from singer_core.policy.svnet import SVNet
+from singer_core.threads import torch_threads
 
 INPUT_NAMES = ("history", "image", "onboard")
 OUTPUT_NAME = "command"
@@ -136,13 +137,8 @@ def onnx_parity_and_latency(
         raise ExportError(f"{onnx_path}: ONNX output differs from PyTorch by {diff:.3g} > {tol:.3g}; re-export")
     one = {k: v[:1] for k, v in feeds.items()}
     one_t = tuple(torch.from_numpy(one[k]) for k in INPUT_NAMES)
-    prev_threads = torch.get_num_threads()
-    torch.set_num_threads(threads)
-    try:
-        with torch.inference_mode():
-            t_torch = _latency_ms(lambda: m(*one_t), iters, warmup)
-    finally:
-        torch.set_num_threads(prev_threads)
+    with torch_threads(threads), torch.inference_mode():
+        t_torch = _latency_ms(lambda: m(*one_t), iters, warmup)
     t_onnx = _latency_ms(lambda: sess.run([OUTPUT_NAME], one), iters, warmup)
     return OnnxReport(diff, batch, float(np.median(t_torch)), float(np.percentile(t_torch, 90)),
                       float(np.median(t_onnx)), float(np.percentile(t_onnx, 90)))

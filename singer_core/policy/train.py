@@ -31,6 +31,7 @@ from singer_core.data.reader import SPLIT_LEVELS
 from singer_core.errors import ConfigError, require
 from singer_core.policy.features import WindowBatches
 from singer_core.policy.svnet import CheckpointError, SVNet, SVNetConfig, load_checkpoint, save_checkpoint
+from singer_core.threads import torch_threads
 
 STAGES = ("history", "command")
 EpochCallback = Callable[[str, int, dict[str, float]], None]
@@ -216,13 +217,8 @@ def train(
         `history_checkpoint` (a stage-1 checkpoint of the same architecture, dataset split and image size)
     on_epoch(stage, epoch, metrics): called after every epoch with train/val losses and samples/s
     """
-    threads = torch.get_num_threads()
-    if params.cpu_threads is not None:
-        torch.set_num_threads(params.cpu_threads)
-    try:
+    with torch_threads(params.cpu_threads):
         return _train(dataset, params, out_dir, device, on_epoch, stages, history_checkpoint)
-    finally:
-        torch.set_num_threads(threads)
 
 
 def _train(

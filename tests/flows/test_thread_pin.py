@@ -7,7 +7,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import torch
 
-from tasks.stages import torch_threads
+from singer_core.threads import torch_threads
 
 
 def _stage(n: int | None) -> tuple[int, int]:
