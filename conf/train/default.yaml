@@ -1,4 +1,5 @@
-# Two-stage imitation learning of SV-Net (singer_core.policy.train.TrainParams).
+# Two-stage imitation learning of SV-Net (singer_core.policy.train.TrainParams; the network's keys, history_steps ..
+# command_hidden and dropout, are singer_core.policy.svnet.SVNetArch's, which TrainParams inherits).
 epochs_history: 30        # epochs of stage 1: history encoder regresses theta = (mass, k_th)
 epochs_command: 30        # epochs of stage 2: vision + command head regress the expert's commands
 batch_size: 64            # samples per Adam step
@@ -8,9 +9,10 @@ dropout: 0.1              # dropout in the vision MLP and the command head
 val_fraction: 0.2         # share of trajectories held out for validation (split by trajectory)
 split_level: rollout      # one trajectory = one rollout ("branch" keeps a branch's rollouts together)
 seed: 0                   # torch/numpy seed: init, shuffling, dropout, split
-num_workers: 0            # DataLoader workers (0: load in the training process)
 max_batches_per_epoch: null  # cap on Adam steps per epoch (smoke runs); null = whole epoch
 cpu_threads: null         # torch threads while training; null = torch default (1 avoids thrash on small CPUs)
+channels_last: true       # vision CNN in channels-last memory format (same outputs, ~1.5x faster on CPU)
+data_on_device: true      # CUDA only: item tables on the GPU (false: pinned host memory, async batch copies)
 history_steps: 5          # past steps in the history window (15 values each -> 75 inputs)
 history_hidden: [64, 32]  # history encoder MLP widths
 latent_dim: 8             # history latent width

@@ -24,6 +24,7 @@ Blosc zstd. Window i covers samples [chunk_ends[i-1], chunk_ends[i]) and comes f
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -149,6 +150,17 @@ class SingerDataset:
     def load(self, keys: tuple[str, ...] = ARRAY_NAMES) -> dict[str, np.ndarray]:
         """Whole arrays in memory: name -> [N, ...]."""
         return {k: self.arrays[k][...] for k in keys}
+
+    def blocks(self, key: str) -> Iterator[tuple[int, np.ndarray]]:
+        """Array `key` one Zarr shard at a time, in order: (first sample index, [S, ...] array).
+
+        A whole-array pass (training's image table) then holds one shard of raw data at a time, and each
+        read decodes whole shards only, with no Python per sample.
+        """
+        arr = self.arrays[key]
+        step = int((arr.shards or arr.chunks)[0])
+        for a in range(0, int(arr.shape[0]), step):
+            yield a, arr[a:a + step]
 
     def verify(self) -> None:
         """Recompute every part's sha256 from the dataset's arrays; raises DatasetError on the first mismatch."""

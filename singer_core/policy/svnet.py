@@ -36,11 +36,19 @@ class CheckpointError(SingerError):
 
 
 @dataclass(frozen=True)
-class SVNetConfig:
-    """Architecture of SV-Net (everything a checkpoint must agree on, plus dropout)."""
+class SVNetArch:
+    """SV-Net's widths and layout, whatever the image size: the `train.*` keys of conf/train, defined here once.
 
-    image_height: int = 72
-    image_width: int = 128
+    `TrainParams` inherits these fields (so conf/train stays one flat group) and `SVNetConfig` adds the
+    image size; neither copies them.
+
+    history_steps: past steps in the history window (15 values each); history_hidden: history MLP widths
+    latent_dim: history latent width; vision_input_pool: average-pool factor of the heatmap before the CNN
+    vision_stem: stem conv channels; vision_fire: channels of each maxpool + 2 fire stage
+    vision_pool: [rows, cols] of the pooled feature grid; vision_hidden: vision MLP widths; vision_dim: its output
+    command_hidden: command head widths; dropout: of the vision MLP and command head (0 disables)
+    """
+
     history_steps: int = 5
     history_hidden: list[int] = field(default_factory=lambda: [64, 32])
     latent_dim: int = 8
@@ -54,8 +62,7 @@ class SVNetConfig:
     dropout: float = 0.1
 
     def __post_init__(self) -> None:
-        for key in ("image_height", "image_width", "history_steps", "latent_dim", "vision_input_pool", "vision_stem",
-                    "vision_dim"):
+        for key in ("history_steps", "latent_dim", "vision_input_pool", "vision_stem", "vision_dim"):
             require(getattr(self, key) >= 1, ConfigError, f"train.{key} must be >= 1, got {getattr(self, key)}")
         for key in ("history_hidden", "vision_fire", "vision_hidden", "command_hidden"):
             widths = list(getattr(self, key))
@@ -64,6 +71,23 @@ class SVNetConfig:
         require(len(self.vision_pool) == 2 and min(self.vision_pool) >= 1, ConfigError,
                 f"train.vision_pool must be [rows, cols] >= 1, got {list(self.vision_pool)}")
         require(0.0 <= self.dropout < 1.0, ConfigError, f"train.dropout must be in [0, 1), got {self.dropout}")
+
+    def arch_dict(self) -> dict[str, Any]:
+        """Only the `SVNetArch` fields (a subclass's own fields left out), as plain JSON types."""
+        return json.loads(json.dumps({f.name: getattr(self, f.name) for f in fields(SVNetArch)}))
+
+
+@dataclass(frozen=True)
+class SVNetConfig(SVNetArch):
+    """Architecture of SV-Net (everything a checkpoint must agree on, plus dropout): `SVNetArch` + image size."""
+
+    image_height: int = 72
+    image_width: int = 128
+
+    def __post_init__(self) -> None:
+        for key in ("image_height", "image_width"):
+            require(getattr(self, key) >= 1, ConfigError, f"dataset.{key} must be >= 1, got {getattr(self, key)}")
+        super().__post_init__()
 
     def to_dict(self) -> dict[str, Any]:
         return json.loads(json.dumps(asdict(self)))
@@ -120,6 +144,7 @@ class VisionEncoder(nn.Module):
             layers += [nn.MaxPool2d(3, stride=2, ceil_mode=True), Fire(c, w), Fire(w, w)]
             c = w
         self.cnn = nn.Sequential(*layers)
+        self.input_pooled = cfg.vision_input_pool > 1  # cnn[0] is then the input pool
         with torch.no_grad():
             fh, fw = self.cnn(torch.zeros(1, 3, cfg.image_height, cfg.image_width)).shape[-2:]
         ph, pw = cfg.vision_pool
@@ -132,7 +157,17 @@ class VisionEncoder(nn.Module):
         self.mlp = mlp([c * ph * pw + 5, *cfg.vision_hidden, cfg.vision_dim], cfg.dropout, last_act=True)
 
     def forward(self, image: torch.Tensor, alt_att: torch.Tensor) -> torch.Tensor:
-        x = self.pool(self.cnn(image)).flatten(1)
+        """image: [B, 3, H, W] normalised; alt_att: [B, 5] normalised [altitude, q] -> [B, vision_dim]."""
+        return self.encode(self.cnn[0](image) if self.input_pooled else image, alt_att)
+
+    def encode(self, image: torch.Tensor, alt_att: torch.Tensor) -> torch.Tensor:
+        """`forward` after the input pool: image [B, 3, H/p, W/p] normalised (p = vision_input_pool).
+
+        Training feeds it pooled images straight from its tables (the pool is linear, so pooling the
+        raw pixels once equals pooling the normalised image every step); any memory format works.
+        """
+        x = self.cnn[1:](image) if self.input_pooled else self.cnn(image)
+        x = self.pool(x.contiguous()).flatten(1)  # NCHW for the tiny final pool: its channels-last backward is slow
         return self.mlp(torch.cat([x, alt_att], dim=1))
 
 
@@ -167,6 +202,10 @@ class SVNet(nn.Module):
         """Raw theta [B, 2] or action [B, 4] -> training-normalised units (the losses are MSE in these)."""
         return self._norm(name, x)
 
+    def normalize(self, name: str, x: torch.Tensor) -> torch.Tensor:
+        """Raw history [B, 15K] or onboard [B, 8] (or a target) -> the normalised units the layers see."""
+        return self._norm(name, x)
+
     # -- forward passes --------------------------------------------------------------------------
     def latent(self, history: torch.Tensor) -> torch.Tensor:
         """history: [B, 15K] raw -> z [B, latent_dim]."""
@@ -180,12 +219,32 @@ class SVNet(nn.Module):
         """θ̂ = [mass kg, k_th N] [B, 2]."""
         return self.theta_normalized(history) * self.theta_std + self.theta_mean
 
+    def image_normalized(self, image: torch.Tensor) -> torch.Tensor:
+        """image [B, 3, H, W] uint8 (0..255) or float in the same 0..255 scale -> training-normalised float."""
+        return (image.to(torch.float32) / 255.0 - self.image_mean[:, None, None]) / self.image_std[:, None, None]
+
+    def image_from_pixel_sums(self, sums: torch.Tensor) -> torch.Tensor:
+        """sums [B, H/p, W/p, 3] of p x p uint8 pixel blocks (pixel-major; p = vision_input_pool) -> the
+        normalised, input-pooled image [B, 3, H/p, W/p] (channels-last strides) `command_from_normalized` takes.
+
+        Equals the input pool of `image_normalized` (both are affine per channel), to float rounding.
+        """
+        p = self.cfg.vision_input_pool
+        scale = 1.0 / (255.0 * p * p * self.image_std)
+        return torch.addcmul(-self.image_mean / self.image_std, sums.to(torch.float32), scale).permute(0, 3, 1, 2)
+
+    def command_from_normalized(self, onboard: torch.Tensor, latent: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
+        """Stage-2 head on normalised inputs: onboard [B, 8], history latent [B, latent_dim], image [B, 3, H/p, W/p]
+        normalised and input-pooled -> command in normalised units [B, 4]. Training's fast path enters here."""
+        f = self.vision.encode(image, torch.cat([onboard[:, 0:1], onboard[:, 4:8]], dim=1))
+        return self.command(torch.cat([onboard, latent, f], dim=1))
+
     def command_normalized(self, history: torch.Tensor, image: torch.Tensor, onboard: torch.Tensor) -> torch.Tensor:
         """Stage-2 output in normalised units [B, 4]; image uint8 (0..255) or float in the same 0..255 scale."""
-        img = (image.to(torch.float32) / 255.0 - self.image_mean[:, None, None]) / self.image_std[:, None, None]
-        ob = self._norm("onboard", onboard)
-        f = self.vision(img, torch.cat([ob[:, 0:1], ob[:, 4:8]], dim=1))
-        return self.command(torch.cat([ob, self.latent(history), f], dim=1))
+        img = self.image_normalized(image)
+        if self.vision.input_pooled:
+            img = self.vision.cnn[0](img)
+        return self.command_from_normalized(self._norm("onboard", onboard), self.latent(history), img)
 
     def forward(self, history: torch.Tensor, image: torch.Tensor, onboard: torch.Tensor) -> torch.Tensor:
         """history [B, 15K], image [B, 3, H, W], onboard [B, 8] raw -> command [B, 4] raw."""
@@ -205,7 +264,7 @@ def save_checkpoint(model: SVNet, path: str | os.PathLike[str], stage: str, meta
     payload = {
         "format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "stage": stage,
         "config": model.cfg.to_dict(), "meta": json.loads(json.dumps(meta)),
-        "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
+        "state_dict": {k: v.detach().cpu().contiguous().clone() for k, v in model.state_dict().items()},  # NCHW
     }
     tmp = p.with_name(f".{p.name}.tmp")
     torch.save(payload, tmp)

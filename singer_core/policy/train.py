@@ -9,6 +9,12 @@ Windows are split by trajectory (`split_by_trajectory`), normalisation statistic
 training split only, each stage keeps its best-validation checkpoint, and the same seed gives the
 same weights on the same machine (CPU). Metrics go to the `on_epoch` callback and the returned
 `TrainResult`; logging them (MLflow) is the orchestration layer's job.
+
+Data path: the dataset is read once into item tensors (`batches.ItemTensors`: features built
+vectorised, images reduced to input-pooled pixel sums shard by shard); each stage then normalises what
+stays fixed during it once (the frozen history latent too, in stage 2) into `StageTables`, and a step
+is two `index_select`s plus the network, channels-last. On CUDA the tables live on the GPU
+(`train.data_on_device`) or in pinned host memory, whole batches copied asynchronously.
 """
 
 from __future__ import annotations
@@ -18,40 +24,42 @@ import math
 import os
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import BatchSampler, DataLoader, SubsetRandomSampler
 
-from singer_core.data import SingerDataset, split_by_trajectory
+from singer_core.data import SingerDataset, WindowDataset, split_by_trajectory
 from singer_core.data.reader import SPLIT_LEVELS
 from singer_core.errors import ConfigError, require
-from singer_core.policy.features import WindowBatches
-from singer_core.policy.svnet import CheckpointError, SVNet, SVNetConfig, load_checkpoint, save_checkpoint
+from singer_core.policy.batches import ItemTensors, StageTables, epoch_batches
+from singer_core.policy.features import ONBOARD_DIM, history_delta_steps, history_dim
+from singer_core.policy.svnet import CheckpointError, SVNet, SVNetArch, SVNetConfig, load_checkpoint, save_checkpoint
 from singer_core.threads import torch_threads
 
 STAGES = ("history", "command")
+LATENT_CHUNK = 8192  # items per no-grad pass when a stage's tables are built: bounds memory, not a tunable
 EpochCallback = Callable[[str, int, dict[str, float]], None]
 
 
 @dataclass(frozen=True)
-class TrainParams:
-    """Training of SV-Net (config group `train`).
+class TrainParams(SVNetArch):
+    """Training of SV-Net (config group `train`): the network's fields (`SVNetArch`, history_steps ..
+    dropout, documented there) plus these.
 
     epochs_history / epochs_command: epochs of stage 1 (θ regression) / stage 2 (commands)
     batch_size: samples per optimiser step; lr: Adam learning rate; weight_decay: Adam L2 weight decay
-    dropout: dropout of the vision MLP and command head (0 disables)
     val_fraction: share of trajectories held out for validation (0: pick checkpoints by training loss)
     split_level: what one trajectory is for the split ("rollout" or the stricter "branch", ...)
     seed: torch/numpy seed (init, shuffling, dropout, split)
-    num_workers: DataLoader worker processes (0 = in the training process)
     max_batches_per_epoch: cap on optimiser steps per epoch (smoke runs); null = whole epoch
     cpu_threads: torch intra-op threads while training (null: torch's default); 1 avoids thread thrash on
         small shared CPUs
-    history_steps .. command_hidden: SV-Net widths (see svnet.SVNetConfig)
+    channels_last: run the vision CNN in channels-last memory format (same outputs; faster on CPU)
+    data_on_device: on CUDA, keep the item tables on the GPU (else in pinned host memory, batches copied
+        asynchronously); ignored on CPU
     """
 
     epochs_history: int = 30
@@ -59,26 +67,17 @@ class TrainParams:
     batch_size: int = 64
     lr: float = 1e-4
     weight_decay: float = 0.0
-    dropout: float = 0.1
     val_fraction: float = 0.2
     split_level: str = "rollout"
     seed: int = 0
-    num_workers: int = 0
     max_batches_per_epoch: int | None = None
     cpu_threads: int | None = None
-    history_steps: int = 5
-    history_hidden: list[int] = field(default_factory=lambda: [64, 32])
-    latent_dim: int = 8
-    vision_input_pool: int = 1
-    vision_stem: int = 16
-    vision_fire: list[int] = field(default_factory=lambda: [32, 64])
-    vision_pool: list[int] = field(default_factory=lambda: [3, 4])
-    vision_hidden: list[int] = field(default_factory=lambda: [512, 256])
-    vision_dim: int = 128
-    command_hidden: list[int] = field(default_factory=lambda: [100, 100])
+    channels_last: bool = True
+    data_on_device: bool = True
 
     def __post_init__(self) -> None:
-        for key in ("epochs_history", "epochs_command", "num_workers"):
+        super().__post_init__()
+        for key in ("epochs_history", "epochs_command"):
             require(getattr(self, key) >= 0, ConfigError, f"train.{key} must be >= 0, got {getattr(self, key)}")
         require(self.batch_size >= 1, ConfigError, f"train.batch_size must be >= 1, got {self.batch_size}")
         require(self.lr > 0 and math.isfinite(self.lr), ConfigError, f"train.lr must be > 0, got {self.lr}")
@@ -91,18 +90,10 @@ class TrainParams:
                 f"train.cpu_threads must be >= 1 or null, got {self.cpu_threads}")
         require(self.max_batches_per_epoch is None or self.max_batches_per_epoch >= 1, ConfigError,
                 f"train.max_batches_per_epoch must be >= 1 or null, got {self.max_batches_per_epoch}")
-        self.model_config(72, 128)  # validates the widths with train.* key names
 
     def model_config(self, image_height: int, image_width: int) -> SVNetConfig:
         """The architecture these params ask for on images of the given size."""
-        return SVNetConfig(
-            image_height=image_height, image_width=image_width, history_steps=self.history_steps,
-            history_hidden=list(self.history_hidden), latent_dim=self.latent_dim,
-            vision_input_pool=self.vision_input_pool, vision_stem=self.vision_stem,
-            vision_fire=list(self.vision_fire), vision_pool=list(self.vision_pool),
-            vision_hidden=list(self.vision_hidden), vision_dim=self.vision_dim,
-            command_hidden=list(self.command_hidden), dropout=self.dropout,
-        )
+        return SVNetConfig(image_height=image_height, image_width=image_width, **self.arch_dict())
 
 
 @dataclass
@@ -114,6 +105,7 @@ class TrainResult:
     history: one dict per epoch {stage, epoch, train_loss, samples_per_s, val_loss, val_rmse_<dim>};
     samples_per_s: training throughput (optimiser steps only, no validation); config: SVNetConfig dict;
     split_digest: identifies the train/val split (stage 2 refuses a stage-1 checkpoint of another split)
+    prepare_s: seconds spent once reading the dataset into item tensors (not in samples_per_s)
     """
 
     best_val_loss: dict[str, float]
@@ -124,6 +116,7 @@ class TrainResult:
     num_train_samples: int
     num_val_samples: int
     split_digest: str
+    prepare_s: float = 0.0
 
 
 def _split_digest(train_w: np.ndarray, val_w: np.ndarray) -> str:
@@ -132,68 +125,92 @@ def _split_digest(train_w: np.ndarray, val_w: np.ndarray) -> str:
     return h.hexdigest()[:16]
 
 
-def split_items(ds: SingerDataset, params: TrainParams) -> tuple[WindowBatches, np.ndarray, np.ndarray, str]:
-    """All anchored items of `ds` (in memory) and the item indices of the train / val trajectories.
+def split_items(ds: SingerDataset, params: TrainParams) -> tuple[WindowDataset, np.ndarray, np.ndarray, str]:
+    """All anchored items of `ds` (no data read yet) and the item indices of the train / val trajectories.
 
     returns: (items, train item indices, val item indices, digest of the window split)
     """
     train_w, val_w = split_by_trajectory(ds, params.val_fraction, params.seed, params.split_level)
-    items = WindowBatches(ds, params.history_steps)
-    item_window = items.items.windows[items.items.anchor_window]
+    items = WindowDataset(ds, None, history_delta_steps(params.history_steps))
+    item_window = items.windows[items.anchor_window]
     return (items, np.flatnonzero(np.isin(item_window, train_w)), np.flatnonzero(np.isin(item_window, val_w)),
             _split_digest(train_w, val_w))
 
 
-def _loader(items: WindowBatches, idx: np.ndarray, batch: int, params: TrainParams, device: torch.device,
-            gen: torch.Generator | None = None) -> DataLoader:
-    """Batches of items `idx`: shuffled with `gen` (dropping a ragged last batch), else in order."""
-    order = SubsetRandomSampler(idx.tolist(), generator=gen) if gen is not None else idx.tolist()
-    sampler = BatchSampler(order, batch, drop_last=gen is not None and len(idx) >= batch)
-    return DataLoader(items, sampler=sampler, batch_size=None, num_workers=params.num_workers,
-                      pin_memory=device.type == "cuda", persistent_workers=params.num_workers > 0 and gen is not None)
-
 @torch.no_grad()
-def compute_normalization(loader: DataLoader) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
-    """Mean/std (float64 sums) of every model input and target over one pass of `loader` (the train split)."""
-    sums: dict[str, list[torch.Tensor]] = {}
-    n: dict[str, int] = {}
-    for b in loader:
-        cols = {"history": b["history"].double(), "onboard": b["onboard"].double(), "theta": b["theta"].double(),
-                "action": b["action"].double(),
-                "image": (b["image"].double() / 255.0).permute(0, 2, 3, 1).reshape(-1, 3)}
-        for k, x in cols.items():
-            s = sums.setdefault(k, [torch.zeros(x.shape[1], dtype=torch.float64)] * 2)
-            sums[k] = [s[0] + x.sum(0), s[1] + (x * x).sum(0)]
-            n[k] = n.get(k, 0) + x.shape[0]
-    require(bool(n), CheckpointError, "the training split has no samples; add data or lower train.val_fraction")
+def compute_normalization(t: ItemTensors, idx: np.ndarray) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
+    """Mean/std (float64 sums) of every model input and target over items `idx` (the train split).
+
+    The image statistics come from `t.image_counts`, the exact pixel histogram of the items `t` counted,
+    which must be `idx`.
+    """
+    require(len(idx) > 0, CheckpointError, "the training split has no samples; add data or lower train.val_fraction")
+    require(np.array_equal(t.counted, idx), ValueError, "ItemTensors counted other images than the items asked for")
+    ids = torch.as_tensor(np.asarray(idx, dtype=np.int64))
+    sums = {}
+    for k in ("history", "onboard", "theta", "action"):
+        x = getattr(t, k).index_select(0, ids).double()
+        sums[k] = (x.sum(0), (x * x).sum(0), len(ids))
+    counts = torch.from_numpy(t.image_counts).double()
+    v = torch.arange(256, dtype=torch.float64) / 255.0
+    sums["image"] = ((counts * v).sum(1), (counts * v * v).sum(1), counts[0].sum())
     out = {}
-    for k, (s1, s2) in sums.items():
-        mean = s1 / n[k]
-        out[k] = (mean.float(), (s2 / n[k] - mean * mean).clamp_min(0).sqrt().float())
+    for k, (s1, s2, n) in sums.items():
+        mean = s1 / n
+        out[k] = (mean.float(), (s2 / n - mean * mean).clamp_min(0).sqrt().float())
     return out
 
 
-def _loss_terms(model: SVNet, stage: str, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, str]:
-    """Per-sample, per-dim squared error in normalised units [B, D] and the target's name."""
+@torch.no_grad()
+def stage_tables(model: SVNet, stage: str, t: ItemTensors, device: torch.device, on_device: bool) -> StageTables:
+    """Per-item inputs of `stage`, normalised once with the model's statistics (fixed while a stage trains).
+
+    history: [normalised history (15K) | normalised θ (2)]; command: [normalised onboard (8) | history
+    latent z (frozen in this stage) | normalised action (4)] and the pixel-sum image table.
+    """
+    dev = next(model.parameters()).device
     if stage == "history":
-        return (model.theta_normalized(b["history"]) - model.normalize_target("theta", b["theta"])) ** 2, "theta"
-    pred = model.command_normalized(b["history"], b["image"], b["onboard"])
-    return (pred - model.normalize_target("action", b["action"])) ** 2, "action"
+        vec = torch.cat([model.normalize("history", t.history.to(dev)), model.normalize_target("theta", t.theta.to(dev))],
+                        dim=1)
+        return StageTables.place(vec.cpu(), None, device, on_device)
+    was_training = model.training
+    model.eval()
+    z = torch.cat([model.latent(t.history[a:a + LATENT_CHUNK].to(dev)).cpu() for a in range(0, len(t), LATENT_CHUNK)])
+    model.train(was_training)
+    vec = torch.cat([model.normalize("onboard", t.onboard.to(dev)).cpu(), z,
+                     model.normalize_target("action", t.action.to(dev)).cpu()], dim=1)
+    return StageTables.place(vec, t.image, device, on_device)
+
+
+def step_outputs(model: SVNet, stage: str, tables: StageTables, idx: torch.Tensor,
+                 channels_last: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+    """(prediction, target) [B, D] in normalised units for items `idx`: `SVNet.forward`'s layers after the
+    normalisation `stage_tables` did once (test_batches checks it equals the model on raw inputs)."""
+    vec, image = tables.gather(idx)
+    if stage == "history":
+        k = history_dim(model.cfg.history_steps)
+        return model.theta_head(model.history(vec[:, :k])), vec[:, k:]
+    lat = model.cfg.latent_dim
+    img = model.image_from_pixel_sums(image)
+    pred = model.command_from_normalized(vec[:, :ONBOARD_DIM], vec[:, ONBOARD_DIM:ONBOARD_DIM + lat],
+                                         img if channels_last else img.contiguous())
+    return pred, vec[:, ONBOARD_DIM + lat:]
 
 
 @torch.no_grad()
-def evaluate(model: SVNet, stage: str, loader: DataLoader, device: torch.device) -> dict[str, float]:
-    """Mean normalised MSE and per-dim RMSE in physical units over `loader`."""
+def evaluate(model: SVNet, stage: str, tables: StageTables, idx: np.ndarray, batch: int,
+             channels_last: bool = True) -> dict[str, float]:
+    """Mean normalised MSE and per-dim RMSE in physical units over items `idx`."""
     model.eval()
-    total, count, name = None, 0, "theta"
-    for b in loader:
-        b = {k: v.to(device) for k, v in b.items()}
-        se, name = _loss_terms(model, stage, b)
-        total = se.sum(0) if total is None else total + se.sum(0)
-        count += se.shape[0]
+    total, count = None, 0
+    for b in epoch_batches(idx, batch, None, tables.device, on_host=tables.pinned):
+        pred, target = step_outputs(model, stage, tables, b, channels_last)
+        se = ((pred - target) ** 2).sum(0)
+        total, count = (se if total is None else total + se), count + len(b)
     if total is None:
         return {}
     mse = total / count
+    name = "theta" if stage == "history" else "action"
     std = getattr(model, f"{name}_std")
     cols = ("mass", "k_th") if name == "theta" else ("thrust", "wx", "wy", "wz")
     out = {"loss": float(mse.mean())}
@@ -244,10 +261,12 @@ def _train(
     torch.manual_seed(params.seed)
     np.random.seed(params.seed % 2**32)
 
-    # -- data: one in-memory view of all windows, items split by trajectory ----------------------
+    # -- data: every item read once into tensors, items split by trajectory ----------------------
+    t_prep = time.perf_counter()
     items, train_idx, val_idx, digest = split_items(ds, params)
     require(len(train_idx) > 0, CheckpointError, f"{ds.path}: no training samples after the split; add data")
-    val_loader = _loader(items, val_idx, max(256, params.batch_size), params, dev) if len(val_idx) else None
+    tensors = ItemTensors.build(ds, params.history_steps, params.vision_input_pool, count=train_idx, items=items,
+                                images="command" in stages)
 
     # -- model: fresh with training-split statistics, or a stage-1 checkpoint ---------------------
     if history_checkpoint is not None and "history" not in stages:
@@ -258,11 +277,15 @@ def _train(
                 f"into {digest} (train.seed/val_fraction/split_level or the data differ); retrain stage 1")
     else:
         model = SVNet(cfg)
-        model.set_normalization(compute_normalization(_loader(items, train_idx, 1024, params, dev)))
+        model.set_normalization(compute_normalization(tensors, train_idx))
     model.to(dev)
+    if params.channels_last:
+        model.vision.to(memory_format=torch.channels_last)
+    prepare_s = time.perf_counter() - t_prep
 
     result = TrainResult(best_val_loss={}, checkpoints={}, history=[], samples_per_s={}, config=cfg.to_dict(),
-                         num_train_samples=len(train_idx), num_val_samples=len(val_idx), split_digest=digest)
+                         num_train_samples=len(train_idx), num_val_samples=len(val_idx), split_digest=digest,
+                         prepare_s=prepare_s)
     if history_checkpoint is not None and "history" not in stages:
         result.checkpoints["history"] = str(history_checkpoint)
 
@@ -275,9 +298,11 @@ def _train(
         for m in trained:
             m.requires_grad_(True)
         opt = torch.optim.Adam([p for m in trained for p in m.parameters()], lr=params.lr,
-                               weight_decay=params.weight_decay)
+                               weight_decay=params.weight_decay, fused=True)  # one kernel for all parameters
         gen = torch.Generator().manual_seed(params.seed * 1000 + STAGES.index(stage))
-        train_loader = _loader(items, train_idx, params.batch_size, params, dev, gen)
+        t_prep = time.perf_counter()
+        tables = stage_tables(model, stage, tensors, dev, params.data_on_device)
+        result.prepare_s += time.perf_counter() - t_prep
         epochs = params.epochs_history if stage == "history" else params.epochs_command
         ckpt = out / f"{stage}.pt"
         best, best_state, seen, busy = math.inf, None, 0, 0.0
@@ -286,21 +311,23 @@ def _train(
             for m in frozen:
                 m.eval()
             t0, run_loss, run_n = time.perf_counter(), torch.zeros((), device=dev), 0
-            for i, b in enumerate(train_loader):
+            batches = epoch_batches(train_idx, params.batch_size, gen, dev, on_host=tables.pinned)
+            for i, idx in enumerate(batches):
                 if params.max_batches_per_epoch is not None and i >= params.max_batches_per_epoch:
                     break
-                b = {k: v.to(dev, non_blocking=True) for k, v in b.items()}
-                loss = _loss_terms(model, stage, b)[0].mean()
+                pred, target = step_outputs(model, stage, tables, idx, params.channels_last)
+                loss = ((pred - target) ** 2).mean()
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
-                run_loss += loss.detach() * len(b["history"])  # stays on the device: no sync per step
-                run_n += len(b["history"])
+                run_loss += loss.detach() * len(idx)  # stays on the device: no sync per step
+                run_n += len(idx)
             epoch_loss = float(run_loss) / max(run_n, 1)  # syncs a GPU before the clock is read
             dt = time.perf_counter() - t0
             seen, busy = seen + run_n, busy + dt
             metrics = {"train_loss": epoch_loss, "samples_per_s": run_n / max(dt, 1e-9)}
-            val = evaluate(model, stage, val_loader, dev) if val_loader is not None else {}
+            val = evaluate(model, stage, tables, val_idx, max(256, params.batch_size), params.channels_last) \
+                if len(val_idx) else {}
             metrics.update({f"val_{k}": v for k, v in val.items()})
             score = metrics.get("val_loss", metrics["train_loss"])
             if score < best:

@@ -126,6 +126,16 @@ def test_reader(dataset_path, expected):
         ds.window(ds.num_windows)
 
 
+def test_blocks_read_whole_shards_in_order(dataset_path, expected):
+    """`blocks` covers an array once, in order, one shard (shard_windows windows) per block."""
+    ds = SingerDataset.open(dataset_path)
+    starts, parts = zip(*ds.blocks("image"))
+    shard = PARAMS.shard_windows * STEPS
+    assert list(starts) == list(range(0, ds.num_samples, shard))
+    assert all(len(p) == shard for p in parts[:-1]) and 0 < len(parts[-1]) <= shard
+    np.testing.assert_array_equal(np.concatenate(parts), expected["image"])
+
+
 def test_same_inputs_identical_bytes(tmp_path, dataset_path):
     again = build(tmp_path)
     assert file_bytes(again) == file_bytes(dataset_path)

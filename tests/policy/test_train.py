@@ -106,7 +106,7 @@ def test_yaml_loads_into_train_params_and_bad_values_name_the_key():
 def test_split_keeps_each_rollout_on_one_side(data):
     ds = SingerDataset.open(data)
     items, tr, va, _ = split_items(ds, TrainParams(val_fraction=0.25))
-    rollout = items.items.window_ids["rollout_id"][items.items.anchor_window]
+    rollout = items.window_ids["rollout_id"][items.anchor_window]
     assert len(tr) and len(va) and not set(rollout[tr]) & set(rollout[va])
     assert len(tr) + len(va) == len(items)
 
@@ -122,7 +122,7 @@ def test_stage1_learns_theta_and_reports_every_epoch(stage1, data):
     model, _ = load_checkpoint(res.checkpoints["history"])
     ds = SingerDataset.open(data)
     items, tr, _, _ = split_items(ds, params)
-    theta = ds["theta"][...][items.items.anchors[tr]]
+    theta = ds["theta"][...][items.anchors[tr]]
     np.testing.assert_allclose(model.theta_mean.numpy(), theta.mean(0), rtol=1e-5)
 
 
