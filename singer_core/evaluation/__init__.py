@@ -1,7 +1,8 @@
 """Closed-loop evaluation: randomised trials per split, outcome metrics with Wilson intervals, reports.
 
 `closed_loop` flies controllers (the SV-Net runtime through `PolicyController`, the classical
-baseline) on on-board observations only; `metrics` turns trials into rates; `report` writes the
+baseline) on on-board observations only, and privileged ones (`expert.ExpertController`, the tree
+expert: the ceiling rung) on the true state too; `metrics` turns trials into rates; `report` writes the
 JSON, markdown table, figures and video (it imports matplotlib and imageio lazily); `trials_io` keeps
 flown trials on disk between the per-split stages and the report.
 """
@@ -12,6 +13,7 @@ from singer_core.evaluation.closed_loop import (
     FAILURE_OUTCOMES,
     OBS_KEYS,
     OUTCOMES,
+    PRIVILEGED_KEYS,
     SUCCESS_OUTCOMES,
     Controller,
     EvalParams,
@@ -21,15 +23,18 @@ from singer_core.evaluation.closed_loop import (
     EvaluationError,
     FlightSetup,
     PolicyController,
+    PrivilegedController,
     TrialResult,
     classify,
     evaluate,
     fly_trials,
+    is_privileged,
     observation,
     prepare_task,
     sample_starts,
     split_seed,
 )
+from singer_core.evaluation.expert import ExpertController, ExpertFlights
 from singer_core.evaluation.metrics import FLAGS, MetricsError, Rate, summarize, summarize_group, wilson_interval
 from singer_core.evaluation.report import (
     ReportError,
@@ -48,6 +53,7 @@ __all__ = [
     "FLAGS",
     "OBS_KEYS",
     "OUTCOMES",
+    "PRIVILEGED_KEYS",
     "SUCCESS_OUTCOMES",
     "Controller",
     "EvalParams",
@@ -55,15 +61,19 @@ __all__ = [
     "EvalTarget",
     "EvalTask",
     "EvaluationError",
+    "ExpertController",
+    "ExpertFlights",
     "FlightSetup",
     "MetricsError",
     "PolicyController",
+    "PrivilegedController",
     "Rate",
     "ReportError",
     "TrialResult",
     "classify",
     "evaluate",
     "fly_trials",
+    "is_privileged",
     "load_trials",
     "markdown_table",
     "observation",

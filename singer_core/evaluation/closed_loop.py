@@ -8,7 +8,11 @@ control steps where an update is due) the simulator renders the batch and the pe
 the similarity channel into the turbo heatmap (normalised against the highest score seen so far in the
 flight); in between, the controllers get ``semantic=None`` and keep the latest frame. Every control step
 (20 Hz) the controller gets only what the drone measures on board (`OBS_KEYS`: no x/y position). A
-trial ends at a collision, leaving the bounds, the timeout, or after hovering near-still for
+*privileged* controller (an attribute ``privileged = True``: the expert, a state-input policy) is reset
+with the task (``reset(batch, task)``) and also gets `PRIVILEGED_KEYS`: the true state, θ, the
+centroid and which flights are still running; one that also sets ``perceives = False`` is flown without
+rendering (semantic None, black images) except for the trials kept for the video. Policy and baseline
+see exactly what they saw before. A trial ends at a collision, leaving the bounds, the timeout, or after hovering near-still for
 ``still_time_s``. Every controller flies the same starts and θ (paired comparison).
 
 Outcomes partition the trials, in priority order (`OUTCOMES`):
@@ -46,6 +50,7 @@ from singer_core.sim import SimParams, Simulator, find_viewpoint
 from singer_core.sim.rollouts import RandomizationParams
 
 OBS_KEYS = ("t", "altitude", "velocity", "quat", "semantic", "image")
+PRIVILEGED_KEYS = ("state", "theta", "target", "active")
 OUTCOMES = ("goal", "within_1m", "beyond_1m", "not_in_view", "collision")
 SUCCESS_OUTCOMES = ("goal", "within_1m", "beyond_1m")
 FAILURE_OUTCOMES = ("collision", "not_in_view")
@@ -67,6 +72,28 @@ class Controller(Protocol):
     def reset(self, batch: int) -> Any: ...
 
     def act(self, state: Any, obs: Mapping[str, np.ndarray]) -> tuple[Any, np.ndarray]: ...
+
+
+class PrivilegedController(Protocol):
+    """A controller that knows what the drone cannot measure (the evaluation's `expert` rung).
+
+    reset gets the task being flown (its scene, query and centroid); obs has OBS_KEYS plus
+    PRIVILEGED_KEYS — state [B, 10] true [p, v, q] world, theta [B, 2] true (mass kg, k_th N), target
+    [B, 3] the located centroid, active [B] bool the flights still running (the others' commands are
+    ignored). perceives: False skips rendering for it (nothing in obs["semantic"] / obs["image"]).
+    """
+
+    privileged: bool
+    perceives: bool
+
+    def reset(self, batch: int, task: EvalTask) -> Any: ...
+
+    def act(self, state: Any, obs: Mapping[str, np.ndarray]) -> tuple[Any, np.ndarray]: ...
+
+
+def is_privileged(controller: Any) -> bool:
+    """Whether the evaluation hands `controller` the privileged observations (PrivilegedController)."""
+    return bool(getattr(controller, "privileged", False))
 
 
 class PolicyController:
@@ -340,9 +367,11 @@ def fly_trials(controller: Controller, task: EvalTask, setup: FlightSetup, param
     steps = max(1, int(round(params.duration_s * drone.control_hz)))
     still_steps = max(1, int(round(params.still_time_s * drone.control_hz)))
 
+    privileged = is_privileged(controller)
+    perceives = not privileged or bool(getattr(controller, "perceives", True)) or record_video > 0
     state = sim.reset(x0, theta)
     info = sim.info(state)
-    cstate, pstate = controller.reset(b), backend.reset(b)
+    cstate, pstate = (controller.reset(b, task) if privileged else controller.reset(b)), backend.reset(b)
     positions = np.full((b, steps + 1, 3), np.nan)
     dist = np.full((b, steps + 1), np.nan)
     in_view = np.zeros((b, steps + 1), bool)
@@ -369,14 +398,18 @@ def fly_trials(controller: Controller, task: EvalTask, setup: FlightSetup, param
             break
         t = k * drone.dt
         raw = None
-        if perception_due(t, next_frame)[0]:
+        if perceives and perception_due(t, next_frame)[0]:
             frames = _render_active(sim, state.x, channels, active)
             seen = frames if backend.inputs == "channels" else _render_active(sim, state.x, None, active, rgb_renderer)
             pstate, images, raw = backend.perceive(pstate, seen)
             next_frame = advance(t, next_frame, np.ones(1, bool), period)
             if rec:
                 rgb = (frames.rgb[:rec].clamp(0, 1).cpu().numpy() * 255).round().astype(np.uint8)
-        cstate, u = controller.act(cstate, observation(state.x, t, raw, images))
+        obs = observation(state.x, t, raw, images)
+        if privileged:
+            obs |= {"state": state.x.copy(), "theta": np.array(theta, dtype=np.float64),
+                    "target": np.tile(np.asarray(task.target, np.float64), (b, 1)), "active": active.copy()}
+        cstate, u = controller.act(cstate, obs)
         u = np.asarray(u, dtype=np.float64)
         if u.shape != (b, 4) or not np.isfinite(u[active]).all():
             raise EvaluationError(f"controller '{name}' returned commands of shape {u.shape} (need [{b}, 4], finite) "

@@ -28,7 +28,7 @@ from singer_core.dynamics.quadrotor import DroneParams
 from singer_core.errors import ConfigError, SingerError
 from singer_core.geometry import quat_conj, quat_from_rotmat, quat_mul
 
-__all__ = ["Trajectory", "TrajectoryError", "TrajectoryParams", "shape_trajectory"]
+__all__ = ["Trajectory", "TrajectoryError", "TrajectoryParams", "hold_trajectory", "shape_trajectory"]
 
 Array = np.ndarray
 
@@ -79,7 +79,8 @@ class TrajectoryParams:
 
 @dataclass(frozen=True)
 class Trajectory:
-    """A reference sampled at the control rate; T samples, the last one at rest at the goal.
+    """A reference sampled at the control rate; T samples, the last one at rest at the goal (the first one
+    too, unless it was shaped from a moving start, see `shape_trajectory`'s v0).
 
     t: [T] s from 0 in steps of dt; position, velocity, acceleration: [T, 3] world m, m/s, m/s²;
     yaw: [T] rad (unwrapped); quat: [T, 4] xyzw body->world (sign-continuous);
@@ -160,11 +161,15 @@ def _validate_path(path: Array, centroid: Array) -> tuple[Array, Array]:
 
 
 class _ArcSpline:
-    """p(s) on true arc length s in [0, length]: position, unit tangent and curvature vector."""
+    """p(s) on true arc length s in [0, length]: position, unit tangent and curvature vector.
 
-    def __init__(self, path: Array, arc_step: float) -> None:
+    start_tangent: [3] unit vector the path leaves its first waypoint along (a drone already moving),
+    or None for a natural end there."""
+
+    def __init__(self, path: Array, arc_step: float, start_tangent: Array | None = None) -> None:
         chord = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))]
-        self.spline = CubicSpline(chord, path, bc_type="natural")
+        bc = "natural" if start_tangent is None else ((1, np.asarray(start_tangent, np.float64)), (2, np.zeros(3)))
+        self.spline = CubicSpline(chord, path, bc_type=bc)
         sigma = np.linspace(0.0, chord[-1], max(int(np.ceil(chord[-1] / arc_step)) * 4, 64) + 1)
         speed = np.linalg.norm(self.spline(sigma, 1), axis=1)
         self.sigma_grid = sigma
@@ -181,11 +186,13 @@ class _ArcSpline:
         return self.spline(sigma), tangent, normal_part / speed**2
 
 
-def _speed_profile(kappa: Array, ds: float, v_max: float, a_max: float) -> Array:
-    """Fastest v(s) from rest to rest with v <= v_max and |tangential + centripetal accel| <= a_max."""
+def _speed_profile(kappa: Array, ds: float, v_max: float, a_max: float, v_start: float = 0.0) -> Array:
+    """Fastest v(s) from v_start (0: rest) to rest with v <= v_max and |tangential + centripetal accel| <= a_max.
+    A start speed the bounds or the remaining length cannot brake from is lowered to what they allow."""
     v_cap2 = np.minimum(v_max**2, a_max / np.maximum(kappa, 1e-9))
     v2 = v_cap2.copy()
-    v2[0] = v2[-1] = 0.0
+    v2[0] = min(v_start**2, v_cap2[0])
+    v2[-1] = 0.0
     for order in (range(1, len(v2)), range(len(v2) - 2, -1, -1)):  # forward, then backward pass
         for i in order:
             j = i - 1 if order.step == 1 else i + 1
@@ -194,20 +201,25 @@ def _speed_profile(kappa: Array, ds: float, v_max: float, a_max: float) -> Array
     return np.sqrt(v2)
 
 
-def _time_law(arc: _ArcSpline, params: TrajectoryParams, h: float) -> CubicSpline:
-    """s(t) as a C² spline: rest-to-rest, bounded, smoothed in time; sampled on a grid of step h s."""
+def _time_law(arc: _ArcSpline, params: TrajectoryParams, h: float, v_start: float = 0.0) -> CubicSpline:
+    """s(t) as a C² spline: from rest (or from v_start m/s) to rest, bounded, smoothed in time; sampled on a
+    grid of step h s. From rest the law keeps the smoothed run-up before t = 0 (the drone starts at rest);
+    moving, the speed before t = 0 is held at the start speed and the law starts at t = 0, at that speed."""
     n = max(int(np.ceil(arc.length / params.arc_step)), 2)
     s = np.linspace(0.0, arc.length, n + 1)
     kappa = np.linalg.norm(arc.eval(s)[2], axis=1)
-    v = _speed_profile(kappa, arc.length / n, params.v_max, params.a_max)
+    v = _speed_profile(kappa, arc.length / n, params.v_max, params.a_max, v_start)
     t = np.r_[0.0, np.cumsum(2.0 * np.diff(s) / (v[1:] + v[:-1]))]
     half = max(int(round(0.5 * params.smoothing_s / h)), 1)
     tau = np.arange(-2 * half, int(np.ceil(t[-1] / h)) + 2 * half + 1) * h
-    sdot = np.interp(tau, t, v, left=0.0, right=0.0)
+    sdot = np.interp(tau, t, v, left=float(v[0]), right=0.0)
     kernel = np.hanning(2 * half + 3)[1:-1]
-    sdot = np.convolve(sdot, kernel / kernel.sum(), mode="same")[half:-half]  # at rest at both ends
+    lo = half if v[0] == 0.0 else 2 * half
+    sdot = np.convolve(sdot, kernel / kernel.sum(), mode="same")[lo:-half]  # at rest at the end (and the start)
     s_t = np.r_[0.0, np.cumsum(0.5 * (sdot[1:] + sdot[:-1]) * h)]
-    return CubicSpline(tau[half:-half] - tau[half], s_t * (arc.length / s_t[-1]), bc_type="clamped")
+    scale = arc.length / s_t[-1]
+    bc = "clamped" if v[0] == 0.0 else ((1, float(sdot[0] * scale)), (1, 0.0))
+    return CubicSpline(tau[lo:-half] - tau[lo], s_t * scale, bc_type=bc)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -292,16 +304,39 @@ def _sample(arc: _ArcSpline, law: CubicSpline, dilation: float, t: Array) -> tup
     return pos, vel, acc, tangent, s
 
 
-def shape_trajectory(path: Array, centroid: Array, params: TrajectoryParams, drone: DroneParams) -> Trajectory:
+def _start_motion(path: Array, v0: Array | None) -> tuple[Array | None, float]:
+    """(start tangent [3] or None, start speed m/s) for a drone at path[0] moving at v0 [3] world m/s.
+
+    Moving towards the path (a positive component along its first chord), the path leaves along v0 at
+    |v0|; at rest, or moving away (the drone must brake and turn first, which the MPC does), from rest.
+    """
+    if v0 is None:
+        return None, 0.0
+    v0 = np.asarray(v0, dtype=np.float64).reshape(-1)
+    if v0.shape != (3,) or not np.all(np.isfinite(v0)):
+        raise TrajectoryError(f"trajectory: v0 must be a finite [3] velocity (world m/s), got {v0.tolist()}")
+    speed = float(np.linalg.norm(v0))
+    if speed < 1e-3 or float(v0 @ (path[1] - path[0])) <= 0.0:
+        return None, 0.0
+    return v0 / speed, speed
+
+
+def shape_trajectory(path: Array, centroid: Array, params: TrajectoryParams, drone: DroneParams,
+                     v0: Array | None = None) -> Trajectory:
     """Turn a branch into a reference at the drone's control rate.
 
     path: [k, 3] world m, flight order (leaf first, goal last); centroid: [3] world m of the queried
     object. The time law is dilated until speed, acceleration and body-rate bounds hold.
+    v0: [3] world m/s, the velocity of a drone already at path[0] (re-planning in flight, relabelling a
+    visited state): the reference then leaves along v0 at |v0| (capped by the bounds and by what the
+    remaining length can brake from, and divided by the dilation, if any) instead of starting at rest.
+    None (the default) shapes a rest-to-rest branch exactly as before.
     """
     path, centroid = _validate_path(path, centroid)
     dt = drone.dt
-    arc = _ArcSpline(path, params.arc_step)
-    law = _time_law(arc, params, dt / 10.0)
+    start_tangent, v_start = _start_motion(path, v0)
+    arc = _ArcSpline(path, params.arc_step, start_tangent)
+    law = _time_law(arc, params, dt / 10.0, v_start)
     _, vel, acc, _, _ = _sample(arc, law, 1.0, np.arange(0.0, law.x[-1] + dt, dt / 10.0))
     speed, accel = np.linalg.norm(vel, axis=1).max(), np.linalg.norm(acc, axis=1).max()
     dilation = max(1.0, speed / params.v_max, math.sqrt(accel / params.a_max))  # smoothing may overshoot a little
@@ -342,3 +377,17 @@ def shape_trajectory(path: Array, centroid: Array, params: TrajectoryParams, dro
         mass=drone.mass,
         k_th=drone.k_th,
     )
+
+
+def hold_trajectory(position: Array, centroid: Array, drone: DroneParams, duration: float) -> Trajectory:
+    """A reference that hovers at position [3] world m looking at centroid [3] for duration s: what the
+    expert tracks once it is at the goal (a branch of one point cannot be shaped)."""
+    position, centroid = np.asarray(position, np.float64), np.asarray(centroid, np.float64)
+    n = max(int(np.ceil(duration / drone.dt)), 1) + 1
+    to_obj = centroid[:2] - position[:2]
+    yaw = math.atan2(to_obj[1], to_obj[0]) if np.linalg.norm(to_obj) > 1e-3 else 0.0
+    zeros = np.zeros((n, 3))
+    quat = _attitude(zeros, np.full(n, yaw), drone.gravity)
+    return Trajectory(t=np.arange(n) * drone.dt, position=np.tile(position, (n, 1)), velocity=zeros, acceleration=zeros,
+                      yaw=np.full(n, yaw), quat=quat, collective_acc=np.full(n, drone.gravity), body_rates=zeros.copy(),
+                      arc_length=np.zeros(n), mass=drone.mass, k_th=drone.k_th)

@@ -177,3 +177,43 @@ def test_bad_paths_raise(path: np.ndarray, params: TrajectoryParams, drone: Dron
 def test_bad_centroid_raises(params: TrajectoryParams, drone: DroneParams) -> None:
     with pytest.raises(TrajectoryError, match="centroid"):
         shape_trajectory(PATH, np.array([1.0, 2.0]), params, drone)
+
+
+@pytest.mark.parametrize(("v0", "slowest"), [([1.0, 0.25, 0.0], 0.95), ([1.5, 0.0, 0.0], 0.95), ([0.6, 1.0, 0.1], 0.8)])
+def test_moving_start_leaves_at_the_drones_velocity(traj: Trajectory, params: TrajectoryParams, drone: DroneParams,
+                                                    v0: list[float], slowest: float) -> None:
+    """Re-planned from a moving drone, the reference starts where it is, along its velocity, at its speed (a
+    few % off from the smoothing and the dilation; slower where leaving along v0 means turning harder than
+    a_max allows at that speed: the third start is 45 degrees off the first chord), stays within the bounds
+    and still ends at rest at the goal."""
+    tr = shape_trajectory(PATH, CENTROID, params, drone, v0=np.array(v0))
+    np.testing.assert_allclose(tr.position[0], PATH[0], atol=1e-9)
+    speed, v0_norm = np.linalg.norm(tr.velocity[0]), np.linalg.norm(v0)
+    assert tr.velocity[0] @ np.array(v0) / (speed * v0_norm) > 0.999
+    assert slowest * v0_norm <= speed <= 1.05 * v0_norm
+    assert np.linalg.norm(tr.velocity[-1]) < 1e-9 and np.allclose(tr.position[-1], PATH[-1], atol=1e-9)
+    assert np.linalg.norm(tr.velocity, axis=1).max() <= params.v_max * 1.001
+    assert np.all(np.abs(tr.body_rates) <= params.rate_margin * np.asarray(drone.omega_max) + 1e-9)
+    assert tr.duration < traj.duration  # no standing start to accelerate from
+    pred = rk4_step(tr.x_ref[:-1], tr.u_ref[:-1], drone.theta, drone.dt, drone.substeps, drone.gravity)
+    assert np.abs(pred - tr.x_ref[1:])[:, 0:3].max() < 1e-4  # still dynamically consistent
+
+
+def test_start_at_rest_or_moving_away_is_the_rest_to_rest_branch(traj: Trajectory, params: TrajectoryParams,
+                                                                  drone: DroneParams) -> None:
+    for v0 in (None, np.zeros(3), np.array([-1.0, -0.2, 0.0])):  # away from the first chord: brake first (MPC)
+        tr = shape_trajectory(PATH, CENTROID, params, drone, v0=v0)
+        for f in ("t", "position", "velocity", "quat", "body_rates", "collective_acc"):
+            np.testing.assert_array_equal(getattr(tr, f), getattr(traj, f))
+    with pytest.raises(TrajectoryError, match="v0"):
+        shape_trajectory(PATH, CENTROID, params, drone, v0=np.array([1.0, np.nan, 0.0]))
+
+
+def test_hold_trajectory_hovers_looking_at_the_object(drone: DroneParams) -> None:
+    from singer_core.planning.trajectory import hold_trajectory
+
+    tr = hold_trajectory(np.array([1.0, 2.0, -1.5]), CENTROID, drone, 2.0)
+    assert len(tr.t) == 41 and np.allclose(tr.u_ref, [drone.hover_thrust, 0, 0, 0])
+    assert abs(wrap(tr.yaw[0] - np.arctan2(CENTROID[1] - 2.0, CENTROID[0] - 1.0))) < 1e-9
+    pred = rk4_step(tr.x_ref[:-1], tr.u_ref[:-1], drone.theta, drone.dt, drone.substeps, drone.gravity)
+    np.testing.assert_allclose(pred, tr.x_ref[1:], atol=1e-9)

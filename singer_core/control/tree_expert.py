@@ -1,0 +1,246 @@
+"""Tree expert: the privileged MPC flying the time-inverted RRT* tree from any state.
+
+The tree is rooted in the goal region of the queried object and spans the scene, so every state has
+a way home: from the drone's position take the `candidates` nearest tree nodes and their edges to
+their parents, and join the tree at the nearest edge whose head a straight segment from the drone
+reaches with `link_clearance` from the scene's solid Gaussians (the head: the edge's parent if the
+drone is already alongside the edge, else its node; so the nearest node, unless the drone has passed
+it on its way to the node's parent). The head's branch to the root, prefixed by the drone's position
+(waypoints closer than `waypoint_tolerance` merged, as branches are), is shaped into a reference that
+leaves the drone's position at the drone's velocity (`shape_trajectory(..., v0=)`), and the MPC tracks
+it with the drone's true θ = (mass, k_th).
+Within `hold_radius` of the root the reference is a hover at the root, looking at the object.
+
+Two uses, one procedure:
+- `TreeExpert.step`: closed loop (the evaluation's `expert` rung); the reference is kept between
+  steps and re-planned every `replan_period_s` or when the drone strays `replan_error` from it;
+- `TreeExpert.relabel`: DAgger labels, the expert's command for each of many visited states, each
+  from a fresh plan and a cold MPC solve, so a label depends on the state alone (node search and
+  link checks batched over the states).
+
+A reference that cannot be shaped from the drone's velocity, or whose spline passes closer than
+drone.radius + trajectory.clearance_margin to the scene, falls back to one shaped from rest, then to a
+hover where the drone is; both are counted.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from singer_core.control.mpc import MPCExpert, MPCState, SolveInfo
+from singer_core.errors import ConfigError, SingerError
+from singer_core.planning.branches import dedup_waypoints
+from singer_core.planning.rrt_star import Tree
+from singer_core.planning.trajectory import Trajectory, TrajectoryError, TrajectoryParams, hold_trajectory, shape_trajectory
+
+__all__ = ["ExpertMap", "RelabelResult", "TreeExpert", "TreeExpertError", "TreeExpertParams", "TreeExpertState"]
+
+Array = np.ndarray
+
+
+class TreeExpertError(SingerError):
+    """The tree expert was called with inputs it cannot use (shapes, an empty scene)."""
+
+
+@dataclass(frozen=True)
+class TreeExpertParams:
+    """How the expert finds its way along the tree (config conf/expert/tree_expert.yaml).
+
+    candidates: nearest tree nodes considered from the drone's position
+    link_clearance: m, a candidate counts as reachable if the straight segment drone->node keeps this
+        far from every solid Gaussian (drone radius plus a margin)
+    link_check: m, sample spacing along that segment
+    waypoint_tolerance: m, consecutive waypoints of the drone-prefixed branch closer than this are merged
+    hold_radius: m, within this of the root the reference is a hover at the root
+    replan_period_s: s, closed loop re-plans at least this often (0: only on tracking error)
+    replan_error: m, closed loop re-plans when the drone is farther than this from its reference
+    """
+
+    candidates: int = 8
+    link_clearance: float = 0.3
+    link_check: float = 0.1
+    waypoint_tolerance: float = 0.25
+    hold_radius: float = 0.2
+    replan_period_s: float = 1.0
+    replan_error: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.candidates < 1:
+            raise ConfigError(f"tree_expert.candidates must be >= 1, got {self.candidates}")
+        for key in ("link_clearance", "waypoint_tolerance", "hold_radius", "replan_period_s"):
+            v = getattr(self, key)
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"tree_expert.{key} must be a finite number >= 0, got {v}")
+        for key in ("link_check", "replan_error"):
+            v = getattr(self, key)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"tree_expert.{key} must be a finite number > 0, got {v}")
+
+
+@dataclass(frozen=True)
+class ExpertMap:
+    """What the expert knows of one (scene, query): the tree (its centroid is the object's) and the
+    scene's solid points. nodes: cKDTree over tree.nodes; solid: cKDTree over [M, 3] world m."""
+
+    tree: Tree
+    nodes: cKDTree
+    solid: cKDTree
+
+    @classmethod
+    def build(cls, tree: Tree, solid_points: Array) -> ExpertMap:
+        """tree: the query's RRT* tree; solid_points: [M, 3] the scene's opaque Gaussian means
+        (scene.opaque_points(sim.collision_min_opacity), as the simulator's collision check)."""
+        pts = np.asarray(solid_points, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
+            raise TreeExpertError(f"ExpertMap: solid_points must be a non-empty [M, 3] array, got {pts.shape}")
+        return cls(tree, cKDTree(tree.nodes), cKDTree(pts))
+
+
+@dataclass(frozen=True)
+class TreeExpertState:
+    """Closed-loop state of one drone: the MPC's, the reference being tracked (None before the first
+    plan), k: control steps since it was planned, plans and fallbacks: counters over the flight."""
+
+    mpc: MPCState
+    reference: Trajectory | None = None
+    k: int = 0
+    plans: int = 0
+    fallbacks: int = 0
+
+
+@dataclass(frozen=True)
+class RelabelResult:
+    """actions: [M, 4] the expert's command per state; nodes: [M] the tree node each plan went through;
+    success: [M] the MPC solve succeeded (else its fallback input); fallbacks: [M] the reference was not
+    the one shaped from the state's velocity (see the module docstring)."""
+
+    actions: Array
+    nodes: Array
+    success: Array
+    fallbacks: Array
+
+
+class TreeExpert:
+    """Nearest node -> branch -> reference -> privileged MPC. Holds only what is fixed: the parameters
+    and the built MPC (one per thread, as MPCExpert)."""
+
+    def __init__(self, params: TreeExpertParams, mpc: MPCExpert, trajectory: TrajectoryParams) -> None:
+        self.params, self.mpc, self.trajectory, self.drone = params, mpc, trajectory, mpc.drone
+        self.replan_steps = int(round(params.replan_period_s * self.drone.control_hz))
+
+    # --- planning --------------------------------------------------------------------------------------
+    def choose_nodes(self, emap: ExpertMap, positions: Array) -> Array:
+        """positions: [M, 3] world m -> [M] the tree node each drone heads for first, batched.
+
+        Of the edges (node -> parent) of the `candidates` nodes nearest the drone, the nearest edge that a
+        straight segment from the drone to its head reaches (the module docstring); the head is the edge's
+        parent if the drone is already alongside the edge (past its node), else its node. So the expert
+        joins the tree where it is closest and follows it from there, never back to a node it has passed
+        and never cutting across to a branch farther away. With no reachable edge, the nearest anyway.
+        """
+        p = np.atleast_2d(np.asarray(positions, dtype=np.float64))
+        tree = emap.tree
+        k = min(self.params.candidates, tree.num_nodes)
+        idx = emap.nodes.query(p, k=k)[1].reshape(len(p), k)
+        parent = tree.parent[idx]
+        a = tree.nodes[idx]
+        b = np.where((parent >= 0)[..., None], tree.nodes[np.maximum(parent, 0)], a)
+        ab = b - a
+        den = np.einsum("mkd,mkd->mk", ab, ab)
+        t = np.clip(np.einsum("mkd,mkd->mk", p[:, None] - a, ab) / np.maximum(den, 1e-12), 0.0, 1.0)
+        t = np.where(den > 0, t, 0.0)
+        gap = np.linalg.norm(p[:, None] - (a + t[..., None] * ab), axis=-1)
+        head = np.where(t > 0, parent, idx)
+        free = self._links_free(emap, p, head)
+        score = gap + 1e-9 * tree.cost[head]  # ties (a node shared by several edges): the cheaper way home
+        best = np.where(free, score, np.inf)
+        best = np.where(free.any(axis=1, keepdims=True), best, score)
+        return head[np.arange(len(p)), np.argmin(best, axis=1)]
+
+    def _links_free(self, emap: ExpertMap, p: Array, idx: Array) -> Array:
+        """[M, k] bool: the segment p[m] -> node idx[m, j] keeps link_clearance from the solid points."""
+        clear = self.params.link_clearance
+        if clear <= 0:
+            return np.ones(idx.shape, bool)
+        m, k = idx.shape
+        a = np.repeat(p, k, axis=0)
+        b = emap.tree.nodes[idx.ravel()]
+        length = np.linalg.norm(b - a, axis=1)
+        samples = np.maximum(np.ceil(length / self.params.link_check), 1).astype(np.int64) + 1
+        seg = np.repeat(np.arange(m * k), samples)
+        first = np.cumsum(samples) - samples
+        t = (np.arange(seg.size) - first[seg]) / (samples[seg] - 1)
+        pts = a[seg] + t[:, None] * (b[seg] - a[seg])
+        d, _ = emap.solid.query(pts, distance_upper_bound=clear)
+        blocked = np.zeros(m * k, bool)
+        blocked[seg[d < clear]] = True
+        return ~blocked.reshape(m, k)
+
+    def reference(self, emap: ExpertMap, x: Array, node: int | None = None) -> tuple[Trajectory, bool]:
+        """The reference from state x [10] through `node` (default: `choose_nodes`) to the root, and
+        whether it fell back (not shaped from x's velocity)."""
+        x = np.asarray(x, dtype=np.float64)
+        tree, drone = emap.tree, self.drone
+        if node is None:
+            node = int(self.choose_nodes(emap, x[None, :3])[0])
+        root = tree.nodes[tree.root]
+        if np.linalg.norm(x[:3] - root) <= self.params.hold_radius:
+            return self._hold(root, tree.centroid), False
+        path = dedup_waypoints(np.vstack([x[:3], tree.nodes[tree.path_to_root(node)]]), self.params.waypoint_tolerance)
+        limit = drone.radius + self.trajectory.clearance_margin
+        for v0 in (x[3:6], None):
+            try:
+                traj = shape_trajectory(path, tree.centroid, self.trajectory, drone, v0=v0)
+            except TrajectoryError:
+                continue
+            if v0 is None or emap.solid.query(traj.position)[0].min() >= limit:
+                return traj, v0 is None
+        return self._hold(x[:3], tree.centroid), True
+
+    def _hold(self, position: Array, centroid: Array) -> Trajectory:
+        return hold_trajectory(position, centroid, self.drone, self.mpc.horizon * self.drone.dt)
+
+    # --- closed loop -----------------------------------------------------------------------------------
+    def initialize_state(self) -> TreeExpertState:
+        """A drone with no plan yet and a cold MPC."""
+        return TreeExpertState(self.mpc.initialize_state())
+
+    def step(self, emap: ExpertMap, state: TreeExpertState, x: Array, theta: Array) -> tuple[TreeExpertState, Array,
+                                                                                                SolveInfo]:
+        """One control step of one drone: x [10] true state, theta [2] its (mass kg, k_th N).
+        Returns the new state, u [4] and the MPC's SolveInfo."""
+        x = np.asarray(x, dtype=np.float64)
+        ref, k = state.reference, state.k
+        plans, fallbacks = state.plans, state.fallbacks
+        due = ref is None or (self.replan_steps > 0 and k >= self.replan_steps)
+        if not due:
+            due = bool(np.linalg.norm(x[:3] - ref.position[min(k, len(ref.t) - 1)]) > self.params.replan_error)
+        if due:
+            ref, fell = self.reference(emap, x)
+            k, plans, fallbacks = 0, plans + 1, fallbacks + int(fell)
+        x_ref, u_ref = ref.window(k, self.mpc.horizon, theta)
+        mpc_state, u, info = self.mpc.solve(state.mpc, x, x_ref, u_ref, theta)
+        return TreeExpertState(mpc_state, ref, k + 1, plans, fallbacks), u, info
+
+    # --- DAgger labels ---------------------------------------------------------------------------------
+    def relabel(self, emap: ExpertMap, states: Array, theta: Array) -> RelabelResult:
+        """The expert's command for each visited state. states: [M, 10] world [p, v, q]; theta: [M, 2]
+        (or [2] for all) the drone's true (mass kg, k_th N). Each label comes from its own plan and a
+        cold MPC solve: the same state always gets the same label, whatever was flown before it."""
+        x = np.atleast_2d(np.asarray(states, dtype=np.float64))
+        if x.ndim != 2 or x.shape[1] != 10:
+            raise TreeExpertError(f"TreeExpert.relabel: states must be [M, 10], got {list(x.shape)}")
+        th = np.broadcast_to(np.asarray(theta, dtype=np.float64), (len(x), 2))
+        m = len(x)
+        actions, success, fallbacks = np.empty((m, 4)), np.zeros(m, bool), np.zeros(m, bool)
+        nodes = self.choose_nodes(emap, x[:, :3]) if m else np.zeros(0, np.int64)
+        for i in range(m):
+            ref, fallbacks[i] = self.reference(emap, x[i], int(nodes[i]))
+            x_ref, u_ref = ref.window(0, self.mpc.horizon, th[i])
+            _, actions[i], info = self.mpc.solve(self.mpc.initialize_state(), x[i], x_ref, u_ref, th[i])
+            success[i] = info.success
+        return RelabelResult(actions, np.asarray(nodes, np.int64), success, fallbacks)

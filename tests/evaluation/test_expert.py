@@ -1,0 +1,121 @@
+"""The `expert` evaluation rung: privileged observations, the tree expert's flights, and policy/baseline untouched."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from singer_core.control import MPCExpert, MPCParams, TreeExpert, TreeExpertParams
+from singer_core.control.baseline import BaselineController, BaselineParams
+from singer_core.evaluation import (
+    OBS_KEYS,
+    PRIVILEGED_KEYS,
+    EvalTask,
+    EvaluationError,
+    ExpertController,
+    evaluate,
+    fly_trials,
+    sample_starts,
+)
+from singer_core.planning import RRTStar, RRTStarParams, TrajectoryParams
+from tests.evaluation.test_closed_loop import CAMERA, DRONE, SETUP, Hover, Spy, open_scene, params
+
+CONF = Path(__file__).resolve().parents[2] / "conf"
+
+
+def load(cls, path: Path):
+    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(cls), OmegaConf.load(path)))
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.fixture(scope="module")
+def task() -> EvalTask:
+    scene, similarity = open_scene()
+    return EvalTask(scene, "target box", np.array([0.0, 0.0, -0.5]), similarity)
+
+
+@pytest.fixture(scope="module")
+def tree(task):
+    planner = dataclasses.replace(load(RRTStarParams, CONF / "planner" / "rrt_star.yaml"), iterations=600)
+    scene = task.scene
+    return RRTStar(planner).build(scene.opaque_points(SETUP.sim.collision_min_opacity), scene.bounds_min,
+                                  scene.bounds_max, task.target, np.random.default_rng(0))
+
+
+@pytest.fixture(scope="module")
+def expert() -> TreeExpert:
+    mpc = MPCExpert(dataclasses.replace(load(MPCParams, CONF / "expert" / "mpc.yaml"), codegen=False), DRONE)
+    return TreeExpert(load(TreeExpertParams, CONF / "expert" / "tree_expert.yaml"), mpc,
+                      load(TrajectoryParams, CONF / "trajectory" / "default.yaml"))
+
+
+class PrivilegedSpy(Spy):
+    privileged, perceives = True, False
+
+    def reset(self, batch, task):
+        self.task = task
+        return None
+
+
+def test_a_privileged_controller_gets_the_true_state_and_the_others_do_not(task):
+    p = params(duration_s=0.5)
+    x0, theta = sample_starts(task, SETUP, p, np.random.default_rng(2), 3)
+    spy, plain = PrivilegedSpy(), Spy()
+    fly_trials(spy, task, SETUP, p, x0, theta)
+    fly_trials(plain, task, SETUP, p, x0, theta)
+    assert spy.task is task and len(spy.seen) == len(plain.seen) == 10
+    for priv, obs in zip(spy.seen, plain.seen):
+        assert tuple(obs) == OBS_KEYS and tuple(priv) == OBS_KEYS + PRIVILEGED_KEYS
+        np.testing.assert_array_equal(priv["theta"], theta)
+        np.testing.assert_array_equal(priv["target"], np.tile(task.target, (3, 1)))
+        assert priv["active"].all() and priv["semantic"] is None and not priv["image"].any()  # not rendered for it
+        np.testing.assert_array_equal(priv["altitude"], obs["altitude"])
+    np.testing.assert_array_equal(spy.seen[0]["state"], x0)
+
+
+def test_the_expert_reaches_the_goal_region_and_stops_there(task, tree, expert):
+    ctrl = ExpertController(expert, {(task.scene.name, task.query): tree}, SETUP.sim.collision_min_opacity)
+    p = params(trials_per_split=6, batch_size=6, duration_s=12.0)
+    trials = evaluate({"expert": ctrl, "hover": Hover()}, {"easy": [task]}, SETUP, p)
+    flown = [t for t in trials if t.controller == "expert"]
+    hover = [t for t in trials if t.controller == "hover"]
+    np.testing.assert_array_equal([t.positions[0] for t in flown], [t.positions[0] for t in hover])  # paired starts
+    assert all(t.outcome == "goal" and t.end_reason == "still" for t in flown)
+    root = tree.nodes[0]
+    for t in flown:  # at rest at the tree's root, the goal point next to the object
+        assert np.linalg.norm(t.positions[-1] - root) < 0.15 and np.linalg.norm(np.diff(t.positions[-2:], axis=0)) < 0.01
+    assert flown[0].video_rgb is not None and flown[0].video_rgb.any()  # the video trial is still rendered
+
+
+def test_flying_the_expert_beside_them_leaves_the_baseline_bit_identical(task, tree, expert):
+    base = BaselineController(BaselineParams(stop_fraction=0.25), DRONE, CAMERA)
+    ctrl = ExpertController(expert, {(task.scene.name, task.query): tree}, SETUP.sim.collision_min_opacity)
+    p = params(trials_per_split=2, batch_size=2, duration_s=3.0)
+    alone = evaluate({"baseline": base}, {"easy": [task]}, SETUP, p)
+    both = [t for t in evaluate({"expert": ctrl, "baseline": base}, {"easy": [task]}, SETUP, p) if t.controller == "baseline"]
+    for a, b in zip(alone, both, strict=True):
+        np.testing.assert_array_equal(a.positions, b.positions)
+        np.testing.assert_array_equal(a.video_rgb, b.video_rgb)
+        assert a.outcome == b.outcome
+
+
+def test_a_target_without_a_tree_or_with_another_centroid_is_a_clear_error(task, tree, expert):
+    p = params(duration_s=0.2)
+    x0, theta = sample_starts(task, SETUP, p, np.random.default_rng(0), 1)
+    with pytest.raises(EvaluationError, match="no tree for query 'target box'"):
+        fly_trials(ExpertController(expert, {}, 0.3), task, SETUP, p, x0, theta)
+    moved = EvalTask(task.scene, task.query, task.target + [0.5, 0.0, 0.0], task.similarity)
+    with pytest.raises(EvaluationError, match="same centroid"):
+        fly_trials(ExpertController(expert, {(task.scene.name, task.query): tree}, 0.3), moved, SETUP, p, x0, theta)
