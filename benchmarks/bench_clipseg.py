@@ -16,6 +16,11 @@ Rows (images/s, median of --repeats timed runs of --iters calls after --warmup c
   *_e2e         the factory path per frame: 8-bit 640x360 RGB on the device -> processor-exact preprocessing
                 -> logits -> resized to 128x72 (CLIPSegBackend.score minus the copy to host)
 Parity: max |onnxruntime - torch| logits at batch 1 and the largest batch, and the ONNX file size.
+
+With --device cuda and an onnxruntime build without the CUDA execution provider (the device image's plain
+`onnxruntime`), the onnxruntime rows run a float32 export on the CPU provider instead, with --onnx-cpu-iters calls
+per run and one run (the full model takes seconds per batch there); the JSON says so under "onnx_note", and
+parity is then CPU fp32 against PyTorch fp16 on the GPU.
 """
 
 from __future__ import annotations
@@ -115,6 +120,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, default=0, help="torch/onnxruntime CPU threads (0: library default)")
     ap.add_argument("--no-e2e", action="store_true", help="skip the factory-path rows")
+    ap.add_argument("--onnx-cpu-iters", type=int, default=2,
+                    help="calls per run for onnxruntime rows that fall back to the CPU provider (see above)")
     ap.add_argument("--out", type=Path, default=None, help="write the results as JSON here")
     args = ap.parse_args(argv)
     if args.cpu_small:
@@ -131,11 +138,24 @@ def main(argv: list[str] | None = None) -> dict:
 
     model = build(arch, args.device, dtype, "sdpa")  # model.model: transformers' module, sharing model.net's weights
     rows: dict[str, dict[int, float]] = {"torch_hf": {}, "torch": {}}
-    parity, session, export_s, onnx_bytes, skipped = {}, None, None, None, ""
+    parity, session, export_s, onnx_bytes, skipped, onnx_note = {}, None, None, None, "", ""
+    onnx_dtype, onnx_run = dtype, None  # onnx_run: the timing settings of the onnxruntime rows when they differ
+    try:
+        import onnxruntime as ort
+
+        if device.type == "cuda" and "CUDAExecutionProvider" not in ort.get_available_providers():
+            onnx_dtype = "float32"
+            onnx_run = dict(warmup=1, iters=args.onnx_cpu_iters, repeats=1)
+            onnx_note = (f"onnxruntime {ort.__version__} has no CUDAExecutionProvider (providers: "
+                         f"{ort.get_available_providers()}): onnxruntime rows are a float32 export on the CPU provider, "
+                         f"{args.onnx_cpu_iters} calls after 1 warm-up, one run; parity is CPU fp32 vs torch fp16 (GPU)")
+            print(onnx_note, file=sys.stderr)
+    except ImportError:
+        pass
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         try:
-            path = export_onnx(model, Path(tmp) / "clipseg.onnx", dtype, opset=17)
+            path = export_onnx(model, Path(tmp) / "clipseg.onnx", onnx_dtype, opset=17)
             session = CLIPSegOnnx(path, args.device, threads=args.threads)
             export_s, onnx_bytes = round(time.perf_counter() - t0, 2), path.stat().st_size
             rows["onnxruntime"] = {}
@@ -152,15 +172,16 @@ def main(argv: list[str] | None = None) -> dict:
             emb = torch.randn(b, model.projection_dim, generator=gen).to(device)
             frames = torch.randint(0, 256, (b, *FRAME_HW, 3), dtype=torch.uint8, generator=gen).to(device)
             run = dict(warmup=args.warmup, iters=args.iters, repeats=args.repeats)
+            orun = onnx_run or run
             with torch.inference_mode():
                 rows["torch_hf"][b] = throughput(hf_forward, (model, pv, emb), b, device, **run)
                 rows["torch"][b] = throughput(model.logits, (pv, emb), b, device, **run)
                 if session is not None:
-                    rows["onnxruntime"][b] = throughput(session.logits, (pv, emb), b, device, **run)
+                    rows["onnxruntime"][b] = throughput(session.logits, (pv, emb), b, device, **orun)
                 if not args.no_e2e:
                     rows["torch_e2e"][b] = throughput(e2e, (model, frames, emb), b, device, **run)
                     if session is not None:
-                        rows["onnxruntime_e2e"][b] = throughput(e2e, (session, frames, emb), b, device, **run)
+                        rows["onnxruntime_e2e"][b] = throughput(e2e, (session, frames, emb), b, device, **orun)
                 if session is not None and b in (batches[0], batches[-1]):
                     ref, got = model.logits(pv, emb), session.logits(pv, emb).to(device)
                     parity[b] = {"max_abs_diff": float((got - ref).abs().max()), "max_abs_logit": float(ref.abs().max())}
@@ -170,7 +191,8 @@ def main(argv: list[str] | None = None) -> dict:
         "architecture": "small (--cpu-small)" if args.cpu_small else "CIDAS/clipseg-rd64-refined (random init)",
         "input": [352, 352], "frame_hw": list(FRAME_HW), "policy_hw": list(POLICY_HW), "device": str(device),
         "device_name": torch.cuda.get_device_name(device) if device.type == "cuda" else platform.processor() or "cpu",
-        "torch_dtype": dtype, "onnx_dtype": dtype, "providers": session.providers if session else [],
+        "torch_dtype": dtype, "onnx_dtype": onnx_dtype, "providers": session.providers if session else [],
+        "onnx_note": onnx_note, "onnx_timing": onnx_run,
         "threads": torch.get_num_threads(), "versions": {"torch": torch.__version__, "python": platform.python_version(),
                                                         **{m: _version(m) for m in ("transformers", "onnx", "onnxruntime")}},
         "iters": args.iters, "repeats": args.repeats, "export_s": export_s, "onnx_bytes": onnx_bytes, "skipped": skipped,
