@@ -122,6 +122,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--no-e2e", action="store_true", help="skip the factory-path rows")
     ap.add_argument("--onnx-cpu-iters", type=int, default=2,
                     help="calls per run for onnxruntime rows that fall back to the CPU provider (see above)")
+    ap.add_argument("--onnx-cpu-batches", default="1,8", help="batch sizes of those CPU-provider rows")
     ap.add_argument("--out", type=Path, default=None, help="write the results as JSON here")
     args = ap.parse_args(argv)
     if args.cpu_small:
@@ -140,15 +141,18 @@ def main(argv: list[str] | None = None) -> dict:
     rows: dict[str, dict[int, float]] = {"torch_hf": {}, "torch": {}}
     parity, session, export_s, onnx_bytes, skipped, onnx_note = {}, None, None, None, "", ""
     onnx_dtype, onnx_run = dtype, None  # onnx_run: the timing settings of the onnxruntime rows when they differ
+    onnx_batches = batches
     try:
         import onnxruntime as ort
 
         if device.type == "cuda" and "CUDAExecutionProvider" not in ort.get_available_providers():
             onnx_dtype = "float32"
             onnx_run = dict(warmup=1, iters=args.onnx_cpu_iters, repeats=1)
+            onnx_batches = [b for b in batches if b in {int(x) for x in args.onnx_cpu_batches.split(",")}]
             onnx_note = (f"onnxruntime {ort.__version__} has no CUDAExecutionProvider (providers: "
                          f"{ort.get_available_providers()}): onnxruntime rows are a float32 export on the CPU provider, "
-                         f"{args.onnx_cpu_iters} calls after 1 warm-up, one run; parity is CPU fp32 vs torch fp16 (GPU)")
+                         f"{args.onnx_cpu_iters} calls after 1 warm-up, one run, batches {onnx_batches}; parity is CPU "
+                         f"fp32 vs torch fp16 (GPU)")
             print(onnx_note, file=sys.stderr)
     except ImportError:
         pass
@@ -173,19 +177,21 @@ def main(argv: list[str] | None = None) -> dict:
             frames = torch.randint(0, 256, (b, *FRAME_HW, 3), dtype=torch.uint8, generator=gen).to(device)
             run = dict(warmup=args.warmup, iters=args.iters, repeats=args.repeats)
             orun = onnx_run or run
+            onnx_here = session is not None and b in onnx_batches
             with torch.inference_mode():
                 rows["torch_hf"][b] = throughput(hf_forward, (model, pv, emb), b, device, **run)
                 rows["torch"][b] = throughput(model.logits, (pv, emb), b, device, **run)
-                if session is not None:
+                if onnx_here:
                     rows["onnxruntime"][b] = throughput(session.logits, (pv, emb), b, device, **orun)
                 if not args.no_e2e:
                     rows["torch_e2e"][b] = throughput(e2e, (model, frames, emb), b, device, **run)
-                    if session is not None:
+                    if onnx_here:
                         rows["onnxruntime_e2e"][b] = throughput(e2e, (session, frames, emb), b, device, **orun)
-                if session is not None and b in (batches[0], batches[-1]):
+                if onnx_here and b in (onnx_batches[0], onnx_batches[-1]):
                     ref, got = model.logits(pv, emb), session.logits(pv, emb).to(device)
                     parity[b] = {"max_abs_diff": float((got - ref).abs().max()), "max_abs_logit": float(ref.abs().max())}
-            print(f"batch {b:>3}: " + "  ".join(f"{k} {v[b]:,.0f}/s" for k, v in rows.items()), file=sys.stderr, flush=True)
+            print(f"batch {b:>3}: " + "  ".join(f"{k} {v[b]:,.0f}/s" for k, v in rows.items() if b in v), file=sys.stderr,
+                  flush=True)
 
     result = {
         "architecture": "small (--cpu-small)" if args.cpu_small else "CIDAS/clipseg-rd64-refined (random init)",
@@ -202,7 +208,7 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"\nCLIPSeg {result['architecture']} on {result['device_name']} ({dtype}), images/s at 352x352")
     print(f"{'batch':>14}" + "".join(f"{b:>10}" for b in batches))
     for k, d in rows.items():
-        print(f"{k:>14}" + "".join(f"{d[b]:>10,.0f}" for b in batches))
+        print(f"{k:>14}" + "".join(f"{d[b]:>10,.0f}" if b in d else f"{'-':>10}" for b in batches))
     print("parity: " + ", ".join(f"batch {b}: max|diff| {v['max_abs_diff']:.2g} (max|logit| {v['max_abs_logit']:.3g})"
                                  for b, v in parity.items()))
     if args.out:
