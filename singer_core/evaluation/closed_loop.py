@@ -231,7 +231,9 @@ def prepare_task(scene: GaussianScene, query: str, encoder: Any, semantics: Any)
 @dataclass
 class TrialResult:
     """One flight. positions: [T+1, 3] world m (start included); distance: [T+1] m to the centroid;
-    video_rgb / video_heatmap: [T, H, W, 3] uint8 when kept for the MP4, else None."""
+    video_rgb / video_heatmap: [T, H, W, 3] uint8 when kept for the MP4, else None. Stopping (issue 14 §3):
+    time_in_goal s spent within sim.goal_radius (control steps there x dt), final_speed m/s at the end,
+    ended_in_goal whether the flight ended inside the goal region (a crash there stays a collision)."""
 
     controller: str
     split: str
@@ -256,12 +258,15 @@ class TrialResult:
     distance: np.ndarray
     video_rgb: np.ndarray | None = None
     video_heatmap: np.ndarray | None = None
+    time_in_goal: float = 0.0
+    final_speed: float = 0.0
+    ended_in_goal: bool = False
 
     def to_json(self) -> dict:
         """Summary without the arrays (the trajectory goes to plots, the frames to the MP4)."""
         keys = ("controller", "split", "scene", "query", "trial", "outcome", "end_reason", "reached_goal",
                 "sub_metre", "stopped_short", "collision", "out_of_bounds", "not_in_view", "time_to_goal",
-                "final_distance", "min_distance", "duration", "theta")
+                "final_distance", "min_distance", "duration", "theta", "time_in_goal", "final_speed", "ended_in_goal")
         out = {k: getattr(self, k) for k in keys}
         out["start"] = [float(v) for v in self.positions[0]]
         out["end"] = [float(v) for v in self.positions[-1]]
@@ -455,6 +460,8 @@ def fly_trials(controller: Controller, task: EvalTask, setup: FlightSetup, param
             positions=positions[i, : e + 1].copy(), distance=d_i.copy(),
             video_rgb=video_rgb[i, :e].copy() if i < rec else None,
             video_heatmap=video_heat[i, :e].copy() if i < rec else None,
+            time_in_goal=float(np.count_nonzero(d_i[1:] <= setup.sim.goal_radius) * drone.dt),
+            final_speed=float(np.linalg.norm(state.x[i, 3:6])), ended_in_goal=bool(d_i[-1] <= setup.sim.goal_radius),
         ))
     return results
 

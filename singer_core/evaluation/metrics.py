@@ -29,7 +29,7 @@ if TYPE_CHECKING:  # metrics need only the trial records, not the simulator stac
 Z95 = 1.959963984540054  # scipy.stats.norm.ppf(0.975)
 
 # Flags every trial carries (not mutually exclusive), reported next to the outcome partition.
-FLAGS = ("reached_goal", "sub_metre", "stopped_short", "collision", "out_of_bounds", "not_in_view")
+FLAGS = ("reached_goal", "sub_metre", "stopped_short", "collision", "out_of_bounds", "not_in_view", "ended_in_goal")
 
 
 class MetricsError(SingerError):
@@ -99,7 +99,8 @@ def summarize_group(trials: Sequence[TrialResult]) -> dict:
 
     outcomes: the partition (see closed_loop.OUTCOMES), each a Rate; flags: the FLAGS rates;
     time_to_goal_median_s over the trials that reached the goal region (None if none did);
-    final_distance_median_m over all trials.
+    final_distance_median_m over all trials; stopping: time_in_goal_median_s (s inside the goal region)
+    over the trials that reached it, final_speed_median_mps over all trials.
     """
     from singer_core.evaluation.closed_loop import OUTCOMES
 
@@ -115,6 +116,8 @@ def summarize_group(trials: Sequence[TrialResult]) -> dict:
         "time_to_goal_median_s": _median([t.time_to_goal for t in trials if t.time_to_goal is not None]),
         "time_to_goal_n": sum(t.time_to_goal is not None for t in trials),
         "final_distance_median_m": _median([t.final_distance for t in trials]),
+        "time_in_goal_median_s": _median([t.time_in_goal for t in trials if t.reached_goal]),
+        "final_speed_median_mps": _median([t.final_speed for t in trials]),
     }
 
 

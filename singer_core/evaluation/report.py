@@ -71,20 +71,24 @@ def write_metrics_json(trials: Sequence[TrialResult], path: str | Path, extra: M
 def markdown_table(summary: Mapping) -> str:
     """One row per split and controller: outcome rates and flags with Wilson 95 % intervals (percent)."""
     cols = [("goal", "outcomes"), ("within_1m", "outcomes"), ("beyond_1m", "outcomes"),
-            ("collision", "outcomes"), ("not_in_view", "outcomes"), ("sub_metre", "flags")]
-    heads = ["split", "controller", "n"] + [OUTCOME_LABELS.get(k, "sub-metre proximity") for k, _ in cols] \
-        + ["median time to goal (s)"]
+            ("collision", "outcomes"), ("not_in_view", "outcomes"), ("sub_metre", "flags"), ("ended_in_goal", "flags")]
+    flag_labels = {"sub_metre": "sub-metre proximity", "ended_in_goal": "ended in goal region"}
+    heads = ["split", "controller", "n"] + [OUTCOME_LABELS.get(k, flag_labels.get(k, k)) for k, _ in cols] \
+        + ["median time to goal (s)", "median time in goal (s)", "median final speed (m/s)"]
     lines = ["| " + " | ".join(heads) + " |", "|" + "|".join(["---"] * len(heads)) + "|"]
     for split, by_ctrl in summary.items():
         for ctrl, m in by_ctrl.items():
             ttg = m["time_to_goal_median_s"]
-            cells = [split, ctrl, str(m["n"])] + [rate_from_json(m[group][k]).fmt() for k, group in cols] \
-                + ["–" if ttg is None else f"{ttg:.1f} (n={m['time_to_goal_n']})"]
+            tig, speed = m.get("time_in_goal_median_s"), m.get("final_speed_median_mps")  # absent in older metrics
+            cells = [split, ctrl, str(m["n"])] + [rate_from_json(m[group][k]).fmt() if k in m[group] else "–"
+                                                  for k, group in cols] \
+                + ["–" if ttg is None else f"{ttg:.1f} (n={m['time_to_goal_n']})",
+                   "–" if tig is None else f"{tig:.1f}", "–" if speed is None else f"{speed:.2f}"]
             lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
     lines.append("Rates in percent with Wilson 95 % intervals. Outcomes partition the trials: collision first, then "
                  "reached the goal region (<= sim.goal_radius), then query not in view at the end, then stopped "
-                 "short of the goal region by less / more than sim.near_radius.")
+                 "short of the goal region by less / more than sim.near_radius. Time in goal: over the trials that reached it.")
     return "\n".join(lines) + "\n"
 
 

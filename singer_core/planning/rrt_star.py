@@ -489,9 +489,11 @@ def _validate_inputs(points, bounds_min, bounds_max, centroid) -> tuple[np.ndarr
         raise PlanningError("planner: bounds and centroid must be finite")
     if not np.all(hi3[:2] > lo3[:2]):
         raise PlanningError(f"planner: scene bounds are empty in x/y: min {lo3.tolist()}, max {hi3.tolist()}")
-    if not lo3[2] <= centroid[2] <= hi3[2]:
+    # An object may lie below the navigable bounds (a ball on the floor: the bounds keep the drone off the floor);
+    # the planning plane is clamped into them anyway (flight_z). Above the bounds or under the floor it is nonsense.
+    if not lo3[2] <= centroid[2] <= max(hi3[2], 0.0):
         raise PlanningError(
             f"planner: centroid altitude z={centroid[2]:.2f} is outside the scene bounds z[{lo3[2]:.2f}, {hi3[2]:.2f}] "
-            "(z points down); check the query's centroid or the scene bounds"
+            "and the floor (z = 0) below them (z points down); check the query's centroid or the scene bounds"
         )
     return points, lo3[:2].copy(), hi3[:2].copy(), centroid

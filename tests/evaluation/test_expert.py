@@ -21,6 +21,7 @@ from singer_core.evaluation import (
     evaluate,
     fly_trials,
     sample_starts,
+    summarize,
 )
 from singer_core.planning import RRTStar, RRTStarParams, TrajectoryParams
 from tests.evaluation.test_closed_loop import CAMERA, DRONE, SETUP, Hover, Spy, open_scene, params
@@ -94,8 +95,13 @@ def test_the_expert_reaches_the_goal_region_and_stops_there(task, tree, expert):
     np.testing.assert_array_equal([t.positions[0] for t in flown], [t.positions[0] for t in hover])  # paired starts
     assert all(t.outcome == "goal" and t.end_reason == "still" for t in flown)
     root = tree.nodes[0]
-    for t in flown:  # at rest at the tree's root, the goal point next to the object
-        assert np.linalg.norm(t.positions[-1] - root) < 0.15 and np.linalg.norm(np.diff(t.positions[-2:], axis=0)) < 0.01
+    for t in flown:  # at rest at the tree's root, the goal point next to the object, and it stayed there
+        assert np.linalg.norm(t.positions[-1] - root) < 0.15 and t.final_speed < p.still_speed
+        assert t.ended_in_goal and t.time_in_goal >= p.still_time_s
+        assert t.time_in_goal <= t.duration - t.time_to_goal + DRONE.dt + 1e-9
+    m = summarize(trials)["easy"]
+    assert m["expert"]["flags"]["ended_in_goal"]["k"] == 6 and m["hover"]["time_in_goal_median_s"] is None
+    assert m["expert"]["final_speed_median_mps"] < p.still_speed
     assert flown[0].video_rgb is not None and flown[0].video_rgb.any()  # the video trial is still rendered
 
 

@@ -244,3 +244,11 @@ def test_low_object_is_approached_at_the_minimum_flight_altitude(world):
     np.testing.assert_allclose(tree.centroid, low)
     with pytest.raises(ConfigError, match="planner.altitude"):
         dataclasses.replace(PARAMS, altitude=[2.0, 1.0])
+
+
+def test_object_on_the_floor_below_the_navigable_bounds_gets_a_tree(world):
+    """A ball 0.15 m up, under bounds that keep the drone 0.4 m off the floor: planned at planner.altitude[0]."""
+    ball = np.array([CENTROID[0], CENTROID[1], -0.15])
+    tree = RRTStar(dataclasses.replace(PARAMS, iterations=200)).build(world, LO, HI - [0, 0, 0.4], ball,
+                                                                       np.random.default_rng(0))
+    assert tree.num_nodes > 10 and np.all(tree.nodes[:, 2] == -1.0)
