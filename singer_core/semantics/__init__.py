@@ -1,26 +1,43 @@
-"""Text encoder, per-Gaussian query similarity and centroid localisation."""
+"""Text encoder, the decision rule that resolves a query to one label, per-Gaussian similarity and localisation.
 
+`SemanticsParams` lives in `params` (imported by both the encoders and the field, which do not import each
+other); CLIP's text tower is in `semantics.clip`, imported only when ``semantics.encoder`` is "clip".
+"""
+
+from singer_core.semantics.decide import Decision, candidate_labels, content_words, decide, query_core, words
 from singer_core.semantics.encoder import MiniLMEncoder, TextEncoder, make_encoder, packaged_minilm_dir
 from singer_core.semantics.field import (
     Localisation,
-    SemanticsParams,
     cluster_points,
     gaussian_similarity,
     label_embeddings,
     locate,
+    query_embedding,
     query_scores,
+    resolve,
 )
+from singer_core.semantics.params import ENCODERS, HEATMAPS, SemanticsParams
 
 __all__ = [
+    "ENCODERS",
+    "HEATMAPS",
+    "Decision",
     "Localisation",
     "MiniLMEncoder",
     "SemanticsParams",
     "TextEncoder",
+    "candidate_labels",
     "cluster_points",
+    "content_words",
+    "decide",
     "gaussian_similarity",
     "label_embeddings",
     "locate",
     "make_encoder",
     "packaged_minilm_dir",
+    "query_core",
+    "query_embedding",
     "query_scores",
+    "resolve",
+    "words",
 ]

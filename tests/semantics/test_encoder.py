@@ -94,5 +94,5 @@ def test_packaged_model_is_found():
 
 
 def test_unknown_encoder_name():
-    with pytest.raises(ConfigError, match="semantics.encoder"):
-        SemanticsParams(encoder="clip")
+    with pytest.raises(ConfigError, match=r"semantics.encoder must be one of \['minilm', 'clip'\]"):
+        SemanticsParams(encoder="bert")

@@ -21,6 +21,8 @@ from singer_core.semantics import (
     gaussian_similarity,
     label_embeddings,
     locate,
+    query_embedding,
+    query_scores,
 )
 
 CONF = Path(__file__).resolve().parents[2] / "conf" / "semantics" / "minilm.yaml"
@@ -88,7 +90,9 @@ def test_yaml_gives_the_dataclass():
 
 @pytest.mark.parametrize(
     "key, value",
-    [("threshold", 1.5), ("cluster_radius", 0.0), ("min_cluster_size", 0), ("negatives", ["wall", ""])],
+    [("threshold", 1.5), ("margin", -0.1), ("negative_margin", 3.0), ("cluster_radius", 0.0), ("min_cluster_size", 0),
+     ("negatives", ["wall", ""]), ("command_words", ["fly to"]), ("stop_words", [""]), ("heatmap", "both"),
+     ("encoder", "bert")],
 )
 def test_params_are_validated(key, value):
     with pytest.raises(ConfigError, match=f"semantics.{key}"):
@@ -124,8 +128,10 @@ def test_locate_finds_the_right_object(office, encoder, query, label):
     target = office.object_by_label(label)
     np.testing.assert_allclose(loc.centroid, target.centroid, atol=1e-5)
     assert loc.object_ids == [target.id] and len(loc.points) == target.num_gaussians
-    assert loc.scores[target.id] >= SemanticsParams().threshold
-    assert loc.to_json()["num_points"] == target.num_gaussians
+    assert loc.label == label and loc.scores[target.id] >= SemanticsParams().threshold
+    assert loc.margin >= SemanticsParams().margin
+    js = loc.to_json()
+    assert js["num_points"] == target.num_gaussians and js["label"] == label
 
 
 def test_negatives_suppress_the_wall_only_when_configured(office, encoder):
@@ -153,9 +159,9 @@ def test_no_match_lists_the_closest_labels(office, encoder):
     with pytest.raises(QueryError) as err:
         locate(office, "spaceship", encoder, SemanticsParams())
     msg = str(err.value)
-    assert msg.startswith("query 'spaceship' matches nothing in scene 'office' (threshold 0.55); closest labels: ")
-    assert "semantics.threshold" in msg and "\n" not in msg
-    for label in ("office chair", "desk", "wall", "floor"):
+    assert msg.startswith("query 'spaceship' matches nothing in scene 'office' (best label ")
+    assert "< semantics.threshold 0.46); closest labels: " in msg and "lower semantics.threshold" in msg and "\n" not in msg
+    for label in ("office chair", "desk"):  # the candidates; wall and floor are negatives, never targets
         assert f"{label} 0." in msg or f"{label} -0." in msg
 
 
@@ -196,8 +202,6 @@ def test_cluster_points_separates_dense_blobs():
 
 
 def test_query_scores_rescale_cosines_to_the_unit_interval():
-    from singer_core.semantics import query_scores
-
     scene = _scene_for_scores()
     emb = np.eye(3, dtype=np.float32)
     q = np.array([1.0, 0.0, 0.0], np.float32)
@@ -224,3 +228,36 @@ def _scene_for_scores():
         objects=GaussianScene.summarise_objects(means, ids, ["a", "b", "c"]),
         bounds_min=np.array([-1.0, -1, -1]), bounds_max=np.array([1.0, 1, 0]),
     )
+
+
+def test_a_paraphrase_paints_the_image_its_label_paints(office, encoder):
+    """heatmap: label scores every Gaussian against the label the query resolved to; heatmap: query against the text."""
+    emb, params = label_embeddings(office, encoder), SemanticsParams()
+    label = query_scores(office, emb, query_embedding(encoder, "office chair", params), params)
+    para = query_scores(office, emb, query_embedding(encoder, "please fly to the chair for the office", params), params)
+    assert np.array_equal(para, label)
+    raw = dataclasses.replace(params, heatmap="query")
+    text = query_scores(office, emb, query_embedding(encoder, "please fly to the chair for the office", raw), raw)
+    chair = office.object_ids == office.object_by_label("office chair").id
+    assert not np.array_equal(text, label) and text[chair].max() < label[chair].max() == 1.0
+    # The exact label gives the same field either way.
+    assert np.array_equal(query_scores(office, emb, query_embedding(encoder, "office chair", raw), raw), label)
+
+
+def test_polite_wrappers_do_not_change_what_is_located(office, encoder):
+    for query in ("please fly to the desk", "could you go to the desk please", "take me to the desk now"):
+        loc = locate(office, query, encoder, SemanticsParams())
+        assert loc.label == "desk" and loc.scores[loc.object_ids[0]] == pytest.approx(
+            float(encoder.encode(["the desk"])[0] @ encoder.encode(["desk"])[0]), abs=1e-6)
+
+
+def test_near_tie_between_two_objects_fails_listing_both(encoder):
+    scene = make_scene([("red chair", box([0, 0, -0.5], [0.4] * 3)), ("green chair", box([3, 0, -0.5], [0.4] * 3)),
+                        ("floor", box([1.5, 0, 0], [5, 3, 0], 0.2))])
+    with pytest.raises(QueryError) as err:
+        locate(scene, "the chair", encoder, SemanticsParams())
+    msg = str(err.value)
+    assert msg.startswith("query 'the chair' is ambiguous in scene 'office': ") and "\n" not in msg
+    assert "red chair 0." in msg and "green chair 0." in msg
+    assert "query='red chair'" in msg or "query='green chair'" in msg
+    assert locate(scene, "the green chair", encoder, SemanticsParams()).label == "green chair"
