@@ -29,7 +29,7 @@ import torch
 
 from singer_core.errors import SingerError
 
-SUITES = ("render", "mpc", "planner", "perception", "policy", "factory")
+SUITES = ("render", "mpc", "planner", "perception", "policy", "factory", "semantics")
 
 
 class BenchError(SingerError):
@@ -230,7 +230,7 @@ def bench_policy(full: bool = False) -> dict:
 
 
 def bench_factory(full: bool = False) -> dict:
-    """Generate end to end: samples/s through the Prefect flow vs the same stages in the plain loop (flows/plain.py).
+    """Generate end to end: samples/s through the Prefect flow vs the same stages in process without Prefect (runner=inline).
 
     Small: the smoke preset, no informational thread-pool run. Full: the quick preset, as
     `python -m benchmarks.bench_factory --only overhead`. Both after a smoke warm-up (imports, text encoder).
@@ -243,14 +243,37 @@ def bench_factory(full: bool = False) -> dict:
     n = o["plain"]["samples"]
     ours = _row(f"Prefect flow, one stage at a time ({preset} preset, {n} samples, {o['flow_serial']['tasks']} tasks)",
                 n / o["flow_serial"]["wall_s"], "samples/s")
-    ref = _row(f"plain loop, flows/plain.py ({preset} preset, same stages)", o["plain"]["samples_per_s"], "samples/s")
+    ref = _row(f"plain loop, runner=inline ({preset} preset, same stages)", o["plain"]["samples_per_s"], "samples/s")
     return _result("factory", ours, ref, _cmd("factory", full), r,
                    ratio_meaning="flow samples/s over plain-loop samples/s (1 - ratio: what orchestration costs)")
 
 
+def bench_semantics(full: bool = False) -> dict:
+    """Paraphrase benchmark (tests/data/paraphrases.yaml): share of paraphrases located on the right object by the
+    ranking rule vs the rule before it (one absolute cosine threshold), MiniLM; CLIP too where its weights exist.
+    Full adds the sweep of where each number works on the tune half."""
+    from benchmarks import bench_semantics as bs
+
+    r = bs.run(("minilm", "clip"), iou=True, do_sweep=full)
+    m = r["encoders"].get("minilm")
+    if m is None:
+        raise BenchError(f"semantics benchmark: the MiniLM encoder did not load ({r['skipped'].get('minilm')})")
+    o, ref = m["ours"]["all"], m["reference"]["all"]
+    what = (f"{o['pairs']} pairs, {o['must_fail']} must-fail; wrong {100 * o['wrong']:.1f}%, "
+            f"must-fail failing {100 * o['must_fail_failing']:.0f}%")
+    ours = _row(f"ranking rule, MiniLM ({what}; held-out half {100 * m['ours']['held_out']['right']:.1f}%)",
+                100 * o["right"], "% located right")
+    what = f"wrong {100 * ref['wrong']:.1f}%, must-fail failing {100 * ref['must_fail_failing']:.0f}%"
+    refr = _row(f"one absolute threshold 0.55 (the rule before issue 16), MiniLM ({what})", 100 * ref["right"], "% located right")
+    res = _result("semantics", ours, refr, _cmd("semantics", full), r,
+                  ratio_meaning="ours / reference located-right share (> 1: ours finds more)")
+    res["ratio"] = o["right"] / max(ref["right"], 1e-9)
+    return res
+
+
 RUNNERS: dict[str, Callable[[bool], dict]] = {
     "render": bench_render, "mpc": bench_mpc, "planner": bench_planner, "perception": bench_perception,
-    "policy": bench_policy, "factory": bench_factory,
+    "policy": bench_policy, "factory": bench_factory, "semantics": bench_semantics,
 }  # fmt: skip
 
 

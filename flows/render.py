@@ -1,4 +1,10 @@
-"""`singer render`: one observation of a scene from one pose, written as PNGs a person can look at."""
+"""`singer render`: one observation of a scene from one pose, written as PNGs a person can look at.
+
+semantic.png is what the configured perception backend hands the policy for this frame: the rendered
+semantic field, or with ``perception=clipseg`` CLIPSeg's score of the RGB frame rendered at the backend's
+resolution; either through the backend's own normaliser and turbo map. CLIPSeg's weights (and ONNX export)
+are checked before any work, by the same function `singer generate` uses, so both fail with the same line.
+"""
 
 from __future__ import annotations
 
@@ -13,10 +19,11 @@ from flows.config import SingerConfig
 from flows.scenes import get_scene
 from singer_core.errors import ConfigError, SingerError
 from singer_core.geometry import quat_from_euler, yaw_of
-from singer_core.perception import RunningNormalizer, turbo
+from singer_core.perception.factory import make_backend, render_camera
 from singer_core.render import make_renderer
-from singer_core.semantics import label_embeddings, locate, make_encoder, query_scores
+from singer_core.semantics import label_embeddings, locate, make_encoder, query_embedding, query_scores
 from singer_core.sim import Simulator, find_viewpoint
+from tasks.perception import perceive_inputs
 
 
 def _pose_state(pose: list[float]) -> np.ndarray:
@@ -42,10 +49,13 @@ def render_views(cfg: SingerConfig, out: Path) -> dict:
     except OSError as e:
         raise SingerError(f"cannot create output folder {out} ({e.strerror}); pass --out to a writable folder") from e
     device = cfg.device
+    inputs = perceive_inputs(cfg.camera, cfg.render, cfg.perception, cfg.paths.artifacts)  # CLIPSeg weights first
+    perception = inputs["perception"]
     scene = get_scene(cfg.scene, Path(cfg.paths.artifacts))
     encoder = make_encoder(cfg.semantics, device)
-    loc = locate(scene, cfg.query, encoder, cfg.semantics)
-    sim_channel = query_scores(scene, label_embeddings(scene, encoder), encoder.encode([cfg.query])[0], cfg.semantics)
+    emb = label_embeddings(scene, encoder)
+    loc = locate(scene, cfg.query, encoder, cfg.semantics, label_emb=emb)
+    sim_channel = query_scores(scene, emb, query_embedding(encoder, cfg.query, cfg.semantics), cfg.semantics)
 
     renderer = make_renderer(scene, cfg.camera, cfg.render, device)
     sim = Simulator(scene, cfg.drone, cfg.camera, cfg.sim, renderer=renderer, target=loc.centroid)
@@ -68,10 +78,15 @@ def render_views(cfg: SingerConfig, out: Path) -> dict:
     valid = alpha > 0.5
     far = float(np.percentile(depth[valid], 98)) if valid.any() else cfg.camera.far
     depth_img = np.where(valid, 255 * (1 - np.clip(depth / max(far, 1e-6), 0, 1)), 0).astype(np.uint8)
-    semantic = obs.channels[0, ..., 0].cpu().numpy()
-    norm = RunningNormalizer(mode="minmax")
-    _, sem01 = norm.normalize(norm.initialize_state(1), semantic[None])
-    heat = turbo(sem01[0])
+    backend = make_backend(perception, cfg.query, (cfg.camera.height, cfg.camera.width), device,
+                           weights_digest=inputs["weights_digest"])
+    frames = obs
+    if backend.inputs == "rgb":  # CLIPSeg scores an RGB frame of the same view at its own resolution
+        rgb_renderer = make_renderer(scene, render_camera(perception, cfg.camera), cfg.render, device)
+        poses = cfg.camera.world_from_camera(state.x[:, :3], state.x[:, 6:10])
+        frames = rgb_renderer.render(torch.as_tensor(poses, dtype=torch.float32), None)
+    _, images, _ = backend.perceive(backend.reset(1), frames)
+    heat = np.ascontiguousarray(images[0].transpose(1, 2, 0))
 
     _write_png(out / "rgb.png", rgb)
     _write_png(out / "depth.png", depth_img)
@@ -79,6 +94,8 @@ def render_views(cfg: SingerConfig, out: Path) -> dict:
     summary = {
         "scene": scene.name,
         "query": cfg.query,
+        "label": loc.label,
+        "perception": perception.backend,
         "centroid": [round(float(v), 3) for v in loc.centroid],
         "pose": [round(float(v), 3) for v in x0[:3]] + [round(float(np.rad2deg(yaw_of(x0[6:10]))), 1)],
         "distance_m": round(float(info.distance[0]), 3),

@@ -43,11 +43,31 @@ def test_render_at_an_explicit_pose_is_deterministic(artifacts: Path, tmp_path: 
     outs = []
     for k in range(2):
         out = tmp_path / f"v{k}"
-        r = singer("render", "scene=office", "query=desk", "pose=[0.0,0.0,-1.2,45.0]", "--out", str(out),
+        r = singer("render", "scene=office", "query=wooden desk", "pose=[0.0,0.0,-1.2,45.0]", "--out", str(out),
                    artifacts=artifacts)
         assert r.returncode == 0, r.stderr
         outs.append(cv2.imread(str(out / "rgb.png")))
     assert np.array_equal(outs[0], outs[1])
+
+
+def test_render_shows_what_the_configured_backend_sees(artifacts: Path, tmp_path: Path):
+    """perception=clipseg: semantic.png is CLIPSeg's heatmap of the RGB frame (tiny random checkpoint), not the field's."""
+    from tests.perception.test_clipseg import write_checkpoint
+
+    weights = write_checkpoint(tmp_path / "clipseg-tiny")
+    pose = "pose=[3.0,-3.0,-1.0,0.0]"  # the same view for both backends, looking at the office chair
+    heat = {}
+    for backend, extra in (("semantic_field", []), ("clipseg", ["perception=clipseg", f"perception.clipseg.weights={weights}",
+                                                                "perception.clipseg.render_scale=1"])):
+        out = tmp_path / backend
+        r = singer("render", "scene=office", "query=office chair", pose, *extra, "--out", str(out),  # fits the tiny 16-token tower
+                   artifacts=artifacts)
+        assert r.returncode == 0, r.stderr
+        view = json.loads((out / "view.json").read_text())
+        assert view["perception"] == backend and view["label"] == "office chair"
+        heat[backend] = cv2.imread(str(out / "semantic.png"))
+        assert heat[backend].shape[:2] == (72, 128)
+    assert not np.array_equal(heat["semantic_field"], heat["clipseg"])
 
 
 def test_scenes_lists_shipped_scenes(artifacts: Path):
@@ -71,6 +91,9 @@ def test_scenes_lists_shipped_scenes(artifacts: Path):
         (["render", "drone.mass=heavy"], "mass"),
         (["render", "drone.mass=-1"], "drone.mass"),
         (["render", "query=flying saucer"], "closest labels"),
+        (["render", "query=the chair"], "is ambiguous in scene 'office'"),
+        (["render", "query=office chair", "perception=clipseg", "perception.clipseg.weights=/no/such/folder"],
+         "perception.clipseg.weights: '/no/such/folder' is not a folder"),
         (["render", "pose=[1,2]"], "pose"),
     ],
 )

@@ -140,3 +140,11 @@
 - id: altitude_outside_the_room
   args: [generate, "planner.altitude=[5.0,6.0]"]
   expect: ["planner: no free space", "planner.altitude=[5.0, 6.0], clamped into the bounds", "set planner.altitude inside them"]
+
+# --- what `singer render` shows: the configured perception backend and an unambiguous query (issue 16) ---
+- id: render_clipseg_without_weights
+  args: [render, scene=office, "query=office chair", perception=clipseg, perception.clipseg.weights=/no/such/folder]
+  expect: ["perception.clipseg.weights: '/no/such/folder' is not a folder", "huggingface-cli download", "perception.clipseg.weights=<folder>"]
+- id: query_ambiguous
+  args: [render, scene=office, "query=the chair"]
+  expect: ["query 'the chair' is ambiguous in scene 'office'", "office chair 0.", "red chair 0.", "name the one you mean (e.g. query='"]
