@@ -12,7 +12,7 @@ from benchmarks.bench_semantics import CASES, load_cases, outcome, rates
 from singer_core.errors import QueryError
 from singer_core.scene.builders import build_scene
 from singer_core.scene.spec import SceneSpec
-from singer_core.semantics import MiniLMEncoder, SemanticsParams, label_embeddings, locate
+from singer_core.semantics import MiniLMEncoder, SemanticsParams, candidate_labels, label_embeddings, locate
 
 SCENES = Path(__file__).resolve().parents[2] / "conf" / "scene"
 CONF = Path(__file__).resolve().parents[2] / "conf" / "semantics" / "minilm.yaml"
@@ -26,9 +26,17 @@ def scenes():
 
 
 @pytest.fixture(scope="module")
-def measured(scenes):
-    params = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(SemanticsParams), OmegaConf.load(CONF)))
-    enc = MiniLMEncoder()
+def params() -> SemanticsParams:
+    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(SemanticsParams), OmegaConf.load(CONF)))
+
+
+@pytest.fixture(scope="module")
+def enc() -> MiniLMEncoder:
+    return MiniLMEncoder()
+
+
+@pytest.fixture(scope="module")
+def measured(scenes, params, enc):
     emb = {name: label_embeddings(sc, enc) for name, sc in scenes.items()}
     cases, outs, errors = load_cases(), [], {}
     for c in cases:
@@ -73,3 +81,12 @@ def test_every_must_fail_query_fails_with_one_clear_line(measured):
             assert "\n" not in msg and msg.startswith(f"query '{c.query}'")
             if c.kind == "ambiguous":  # the line names the candidates and how to pick one
                 assert ("is ambiguous" in msg and "query='" in msg) or "closest labels:" in msg, msg
+
+
+def test_every_label_of_every_shipped_scene_locates_by_its_own_name(scenes, params, enc):
+    for name, sc in scenes.items():
+        emb = label_embeddings(sc, enc)
+        for label in candidate_labels(sc.labels, params):
+            loc = locate(sc, label, enc, params, label_emb=emb)
+            assert loc.label == label and loc.margin >= params.margin, (name, label)
+            assert all(sc.objects[i].label == label for i in loc.object_ids)
