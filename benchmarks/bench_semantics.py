@@ -220,16 +220,21 @@ def run_encoder(world: dict, cases: list[Case], encoder, iou: bool = True) -> di
                            query_scores(sc, e, qe, as_query)], axis=1)
             if case.scene not in renderers:
                 renderers[case.scene] = make_renderer(sc, cfg.camera, cfg.render, "cpu")
-            ious.append(heatmap_ious(sc, cfg.camera, renderers[case.scene], norm, ch, loc.centroid, cut))
+            ious.append((case.half, heatmap_ious(sc, cfg.camera, renderers[case.scene], norm, ch, loc.centroid, cut)))
     out = {"encoder": encoder.name, "ours": rates(cases, ours), "reference": rates(cases, ref),
            "outcomes": [{"scene": c.scene, "query": c.query, "label": c.label, "kind": c.kind, "half": c.half, "ours": o,
                          "reference": r} for c, o, r in zip(cases, ours, ref)],
            "_rows": rows}
     if ious:
-        a = np.stack(ious)  # [pairs, 2 fields, cuts]
-        out["mask_iou"] = {f"heatmap={mode}, mask >= {t:g}": {"mean": float(a[:, i, j].mean()), "min": float(a[:, i, j].min()),
-                                                                "pairs": len(a)}
-                           for i, mode in enumerate((params.heatmap, "query")) for j, t in enumerate(cut)}
+        a = np.stack([x for _, x in ious])  # [pairs, 2 fields, cuts]
+        out["mask_iou"] = {}
+        for half in HALVES:
+            rows_h = [k for k, (h, _) in enumerate(ious) if half == "all" or h == half]
+            for i, mode in enumerate((params.heatmap, "query")):
+                for j, t in enumerate(cut):
+                    v = a[rows_h, i, j]
+                    out["mask_iou"][f"{half}: heatmap={mode}, mask >= {t:g}"] = {
+                        "mean": float(v.mean()), "min": float(v.min()), "pairs": len(v)}
     return out
 
 
