@@ -169,7 +169,7 @@ def resolve(scene: GaussianScene, query: str, encoder: TextEncoder, params: Sema
         label_emb = label_embeddings(scene, encoder)
     q = query_embedding(encoder, query, params)
     labels = candidate_labels(scene.labels, params)
-    first = {}
+    first: dict[str, int] = {}
     for o in scene.objects:
         first.setdefault(o.label, o.id)
     cos = np.asarray(label_emb, dtype=np.float32)[[first[lab] for lab in labels]] @ q if labels else np.zeros(0)
