@@ -22,6 +22,12 @@ from tests.policy.test_train import FAST, make_dataset
 CPU = torch.device("cpu")
 
 
+def small_config(pool: int = 2) -> SVNetConfig:
+    """24x32 heatmaps, one fire stage, a 2x2 feature grid: fits any of the pools tested."""
+    return SVNetConfig(image_height=24, image_width=32, vision_input_pool=pool, vision_pool=[2, 2], vision_fire=[16],
+                       dropout=0.0)
+
+
 @pytest.fixture(autouse=True)
 def one_thread():
     n = torch.get_num_threads()
@@ -109,8 +115,7 @@ def test_epoch_batches_follow_the_sampler_order_they_replace():
 def test_training_step_equals_the_model_on_raw_inputs(ds, pool):
     """step_outputs (normalised tables, frozen latent, pixel sums, channels-last or not) == SVNet's own path
     from raw inputs to 1e-5, at several batch sizes; the targets are the normalised raw targets."""
-    model = random_model(SVNetConfig(image_height=24, image_width=32, vision_input_pool=pool, vision_pool=[2, 2], vision_fire=[16],
-                                     dropout=0.0))
+    model = random_model(small_config(pool))
     t, ref = ItemTensors.build(ds, 5, pool), WindowBatches(ds, 5)
     cl = random_model(model.cfg).to(memory_format=torch.channels_last)
     for stage in ("history", "command"):
@@ -133,7 +138,7 @@ def test_training_step_equals_the_model_on_raw_inputs(ds, pool):
 
 
 def test_pooled_pixel_sums_equal_pooling_the_normalised_image():
-    model = random_model(SVNetConfig(image_height=24, image_width=32, vision_input_pool=2, vision_pool=[2, 2], vision_fire=[16]))
+    model = random_model(small_config())
     img = torch.randint(0, 256, (9, 3, 24, 32), dtype=torch.uint8)
     want = torch.nn.functional.avg_pool2d(model.image_normalized(img), 2)
     got = model.image_from_pixel_sums(torch.from_numpy(pool_pixel_sums(img.numpy(), 2)))
@@ -168,8 +173,7 @@ def test_channels_last_and_nchw_training_agree(ds, tmp_path: Path):
 @pytest.mark.parametrize("on_device", [True, False])
 def test_cuda_tables_give_the_cpu_step(ds, on_device):
     """Tables on the GPU or pinned on the host (async whole-batch copies): the step's output equals the CPU's."""
-    model = random_model(SVNetConfig(image_height=24, image_width=32, vision_input_pool=2, vision_pool=[2, 2], vision_fire=[16],
-                                     dropout=0.0))
+    model = random_model(small_config())
     gpu = random_model(model.cfg).cuda()
     t = ItemTensors.build(ds, 5, 2)
     for stage in ("history", "command"):
