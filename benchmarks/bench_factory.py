@@ -5,7 +5,7 @@ local Dask workers vs 1.
     python -m benchmarks.bench_factory --only overhead --preset smoke
     python -m benchmarks.bench_factory --only dask --json out.json
 
-overhead: the generate DAG of the preset run by `flows.plain.generate_plain` (no Prefect) and by the generate flow,
+overhead: the generate DAG of the preset run in process without Prefect (runner=inline) and by the generate flow,
 each from an empty artifacts root in this process, after a smoke-preset warm-up (imports, text encoder, kernels).
 The flow runs on a one-thread task runner so both do the same work one stage at a time: the difference is what
 Prefect costs (task and flow runs, state updates to the API, cache-key checks, result persistence). On a shared
@@ -74,20 +74,26 @@ def start_prefect_server(home: Path) -> tuple[subprocess.Popen, float]:
 
 
 def plain(overrides: list[str]) -> dict:
-    from flows.config import load_config
-    from flows.plain import generate_plain
+    """The generate flow's body in this process without Prefect (runner=inline), with the seconds each stage took."""
+    from flows.pipeline import generate_flow
+    from tasks.store import StageStore
 
-    cfg = load_config(overrides)
     load0, t0 = _load(), time.perf_counter()
-    out = generate_plain(cfg)
+    out = generate_flow.fn(overrides=overrides, inline=True)
     out["wall_s"], out["load"] = time.perf_counter() - t0, [load0, _load()]
+    store = StageStore(Path(out["dataset_path"]).parents[3])
+    timings: dict[str, float] = {}
+    for stage_dir in store.root.iterdir():
+        for marker in stage_dir.glob("*/stage.json"):
+            timings[stage_dir.name] = timings.get(stage_dir.name, 0.0) + json.loads(marker.read_text()).get("elapsed_s", 0.0)
+    out["timings_s"] = timings
     return out
 
 
 def flow(overrides: list[str], serial: bool) -> dict:
     from prefect.task_runners import ThreadPoolTaskRunner
 
-    from flows.generate import generate_flow
+    from flows.pipeline import generate_flow
 
     fl = generate_flow.with_options(task_runner=ThreadPoolTaskRunner(max_workers=1)) if serial else generate_flow
     load0, t0 = _load(), time.perf_counter()
@@ -128,13 +134,13 @@ def bench_overhead(base: list[str], tmp: Path, report: dict, warmup: bool = True
         flow(warm, serial=True)  # every stage cached: warms the Prefect client, and the fresh server's first-use work
         print(f"warm-up (smoke: plain loop, then the flow on its cache): {time.perf_counter() - t0:.1f} s")
     p = plain(base + [f"paths.artifacts={tmp / 'plain'}"])
-    n = p["dataset"]["summary"]["samples"]
+    n = p["dataset"]["samples"]
     print(f"plain loop: {n} samples in {p['wall_s']:.1f} s = {n / p['wall_s']:.1f} samples/s  (load {p['load']})")
     for st, sec in sorted(p["timings_s"].items(), key=lambda kv: -kv[1]):
         print(f"  {st:<13} {sec:7.2f} s  ({100 * sec / p['wall_s']:4.1f}%)")
     f1 = flow(base + [f"paths.artifacts={tmp / 'flow-serial'}"], serial=True)
     over = f1["wall_s"] / p["wall_s"] - 1
-    same = content_digest(f1["dataset_path"]) == content_digest(p["path"])
+    same = content_digest(f1["dataset_path"]) == content_digest(p["dataset_path"])
     tasks = sum(d["computed"] + d["cached"] for d in f1["stages"].values())
     print(f"Prefect flow, one stage at a time: {f1['wall_s']:.1f} s for {tasks} tasks; overhead vs plain loop "
           f"{100 * over:+.1f}% ({f1['wall_s'] - p['wall_s']:+.1f} s, {1e3 * (f1['wall_s'] - p['wall_s']) / tasks:+.0f} "
@@ -166,23 +172,20 @@ def bench_overhead(base: list[str], tmp: Path, report: dict, warmup: bool = True
 def build_upstream(overrides: list[str]) -> Path:
     """Only the stages before the rollouts (scene, centroid, tree, trajectories), in a plain loop."""
     from flows.config import load_config
-    from flows.plan import plan_generate
-    from tasks import stages as S
-    from tasks.store import StageStore
+    from flows.plan import make_plan
+    from tasks.stage import StageContext, run_stage
 
     cfg = load_config(overrides)
-    store, plan = StageStore(cfg.paths.artifacts), plan_generate(cfg)
-    for tp in plan.targets:
-        S.run_scene(store, plan.specs[tp.scene_name])
-        S.run_centroid(store, tp.scene, tp.query, cfg.semantics)
-        S.run_tree(store, tp.scene, tp.centroid, plan.inputs["tree"](f"{tp.scene_name}|{tp.query}"))
-        S.run_trajectories(store, tp.scene, tp.centroid, tp.tree, plan.inputs["trajectory"])
+    ctx = StageContext(str(cfg.paths.artifacts))
+    for tp in make_plan(cfg).targets:
+        for n in (tp.scene, tp.centroid, tp.tree, tp.trajectories):
+            run_stage(n, ctx)
     return Path(cfg.paths.artifacts)
 
 
 def _warm() -> int:
     """Run on every worker before timing: the imports a rollout task needs."""
-    import tasks.generate  # noqa: F401  (singer_core, CasADi, torch, Prefect)
+    import tasks.prefect_tasks  # noqa: F401  (singer_core, CasADi, torch, Prefect)
 
     return os.getpid()
 
@@ -192,21 +195,17 @@ def rollouts_only(overrides: list[str]) -> list[str]:
     from prefect import flow as prefect_flow
 
     from flows.config import load_config
-    from flows.plan import plan_generate, rollout_inputs
-    from flows.runner import stage_runner
-    from tasks import generate as T
+    from flows.plan import make_plan
+    from flows.progress import StageProgress
+    from flows.runner import execute
+    from tasks.stage import StageContext
 
     @prefect_flow(name="bench rollouts")
     def run(overrides: list[str]) -> list[str]:
         cfg = load_config(overrides)
-        plan = plan_generate(cfg)
-        with stage_runner(cfg):
-            futures = [T.rollouts_task.submit(cfg.paths.artifacts, tp.scene, tp.trajectories,
-                                              rollout_inputs(cfg, f"{tp.scene_name}|{tp.query}"), b)
-                       for tp in plan.targets for b in tp.batches]
-            for f in futures:
-                f.result()
-        return [k for tp in plan.targets for k in tp.rollouts]
+        nodes = [n for tp in make_plan(cfg).targets for n in tp.rollouts]
+        execute(cfg, StageContext(str(cfg.paths.artifacts)), nodes, StageProgress(enabled=False))
+        return [n.key for n in nodes]
 
     return run(overrides)
 
@@ -223,9 +222,9 @@ def bench_dask(base: list[str], tmp: Path, upstream: Path, report: dict, repeats
     from distributed import Client, LocalCluster
 
     from flows.config import load_config
-    from flows.runner import dotted
+    from tasks.store import flatten
 
-    settings = dotted(load_config(base + ["runner=dask"]).runner.dask)  # the Dask settings runner=dask uses
+    settings = flatten(load_config(base + ["runner=dask"]).runner.dask)  # the Dask settings runner=dask uses
     runs: dict[int, list[dict]] = {1: [], 2: []}
     digests: dict[int, list[str]] = {}
     for rep in range(repeats):

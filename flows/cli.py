@@ -133,6 +133,41 @@ def _prepare(overrides: list[str] | None):
     return cfg
 
 
+def _launch(name: str, overrides: list[str] | None, show) -> None:
+    """Run the flow `name` (flows.pipeline.FLOWS) for the overrides and print its summary with `show`.
+
+    With runner=inline the flow's body runs in this process without Prefect. So does a run whose stages are all in
+    the store already: nothing is stale, so no Prefect server is started just to report cached stages.
+    """
+    cfg = _prepare(overrides)
+    from flows.pipeline import FLOWS, nodes_of
+
+    flow = FLOWS[name]
+    kwargs = {"overrides": list(overrides or []), "show_progress": sys.stderr.isatty(), "log_lines": not sys.stderr.isatty()}
+    if cfg.runner.kind == "inline" or all_done(cfg, nodes_of(name)):
+        flow, kwargs["inline"] = flow.fn, True
+    show(flow(**kwargs))
+
+
+def all_done(cfg, select) -> bool:
+    """Whether every stage instance `select(plan)` names is in the store (False if planning fails: the flow says why)."""
+    from flows.plan import make_plan
+    from tasks.store import StageStore
+
+    try:
+        nodes = select(make_plan(cfg))
+    except SingerError:
+        return False
+    store = StageStore(cfg.paths.artifacts)
+    return all(store.done(n.name, n.key) for n in nodes)
+
+
+def _print_pipeline(summary: dict) -> None:
+    _print_generate(summary)
+    _print_learn(summary["learn"])
+    _print_evaluation(summary.get("evaluate") or {})
+
+
 def _print_generate(summary: dict) -> None:
     typer.echo("stage            computed  cached")
     for st, d in summary["stages"].items():
@@ -149,10 +184,7 @@ def _print_generate(summary: dict) -> None:
 @cli_errors
 def generate(overrides: Overrides = None) -> None:
     """Generate (or reuse) the expert dataset: trees, randomised MPC rollouts, heatmaps, Zarr shards."""
-    _prepare(overrides)
-    from flows.generate import generate_flow
-
-    _print_generate(generate_flow(overrides=list(overrides or []), show_progress=sys.stderr.isatty()))
+    _launch("generate", overrides, _print_generate)
 
 
 @app.command()
@@ -226,10 +258,7 @@ Multirun = Annotated[bool, typer.Option("-m", "--multirun", help="Sweep comma-se
 def train(overrides: Overrides = None, multirun: Multirun = False) -> None:
     """Train SV-Net (history encoder, then command policy) and export it to ONNX; tracked in MLflow."""
     for ov in (_expand_sweeps(overrides) if multirun else [list(overrides or [])]):
-        _prepare(ov)
-        from flows.learn import train_flow
-
-        _print_learn(train_flow(overrides=ov, show_progress=sys.stderr.isatty())["learn"])
+        _launch("train", ov, lambda summary: _print_learn(summary["learn"]))
 
 
 @app.command()
@@ -239,13 +268,7 @@ def run(overrides: Overrides = None, multirun: Multirun = False) -> None:
     for ov in (_expand_sweeps(overrides) if multirun else [list(overrides or [])]):
         if multirun:
             typer.echo(f"== run with {' '.join(ov) or '(defaults)'}")
-        _prepare(ov)
-        from flows.learn import pipeline_flow
-
-        summary = pipeline_flow(overrides=ov, show_progress=sys.stderr.isatty())
-        _print_generate(summary)
-        _print_learn(summary["learn"])
-        _print_evaluation(summary.get("evaluate") or {})
+        _launch("pipeline", ov, _print_pipeline)
 
 
 @app.command()
@@ -264,10 +287,7 @@ def verify(
 @cli_errors
 def evaluate(overrides: Overrides = None) -> None:
     """Fly the trained policy and the baseline in closed loop on every split; write and print the report."""
-    _prepare(overrides)
-    from flows.evaluate import evaluate_flow
-
-    _print_evaluation(evaluate_flow(overrides=list(overrides or []), show_progress=sys.stderr.isatty()))
+    _launch("evaluate", overrides, _print_evaluation)
 
 
 @app.command()
@@ -299,7 +319,7 @@ def serve(overrides: Overrides = None) -> None:
         os.environ.pop(k, None)  # derived from this command's paths.artifacts: a triggered run's own config decides
     if "PREFECT_API_URL" not in os.environ:
         raise SingerError("singer serve needs a running Prefect server: start `singer ui` first (same paths.artifacts)")
-    from flows.learn import pipeline_flow
+    from flows.pipeline import pipeline_flow
 
     typer.echo(f"serving deployment 'pipeline/singer' on {os.environ['PREFECT_API_URL']} (Ctrl-C stops)")
     pipeline_flow.serve(name="singer", parameters={"overrides": list(overrides or [])})
@@ -313,12 +333,23 @@ def bench(
     full: Annotated[bool, typer.Option("--full", help="The larger sizes (tens of minutes on 2 cores).")] = False,
 ) -> None:
     """Side-by-side benchmarks: our figure, the reference's on the same work in the same run, the ratio (benchmarks/)."""
-    from benchmarks.suite import check_suites, format_result, run_suites
-
-    check_suites(suites)  # an unknown name fails before any work
-    results = run_suites(suites, full, None if as_json else lambda r: typer.echo(format_result(r)))
+    suite = _plugin("bench")
+    suite.check_suites(suites)  # an unknown name fails before any work
+    results = suite.run_suites(suites, full, None if as_json else lambda r: typer.echo(suite.format_result(r)))
     if as_json:
         typer.echo(json.dumps(results, indent=2, default=float))
+
+
+def _plugin(name: str):
+    """The module registered under `name` in the `singer.plugins` entry points (pyproject.toml): the benchmarks sit
+    above the flows, so the CLI finds them by registration instead of importing them."""
+    from importlib.metadata import entry_points
+
+    found = [ep for ep in entry_points(group="singer.plugins") if ep.name == name]
+    if not found:
+        raise SingerError(f"no `{name}` plugin is installed (entry point group singer.plugins); reinstall the project "
+                          "with `pip install -e .`")
+    return found[0].load()
 
 
 perception_app = typer.Typer(no_args_is_help=True, help="Perception backends: CLIPSeg ONNX export (flows/perception.py).")

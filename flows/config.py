@@ -7,6 +7,7 @@ an unknown key or a wrong type fails at start-up with the key's name.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -73,7 +74,7 @@ class TrackingConfig:
 class RunnerConfig:
     """How stages run (config group `runner`).
 
-    kind: local (Prefect's thread pool in this process) | dask (prefect-dask)
+    kind: inline (this process, no Prefect) | local (Prefect's thread pool in this process) | dask (prefect-dask)
     workers: Dask LocalCluster workers (ignored when address is set); threads_per_worker: per worker
     address: tcp://host:port of an existing Dask scheduler ("" starts a LocalCluster)
     branches_per_batch: fan-out granularity of rollouts, rendering and shards
@@ -89,8 +90,8 @@ class RunnerConfig:
     dask: dict[str, Any] = MISSING
 
     def __post_init__(self) -> None:
-        if self.kind not in ("local", "dask"):
-            raise ConfigError(f"runner.kind must be local or dask, got '{self.kind}'")
+        if self.kind not in ("inline", "local", "dask"):
+            raise ConfigError(f"runner.kind must be inline, local or dask, got '{self.kind}'")
         if self.address and not self.address.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
             raise ConfigError(f"runner.address must be a Dask scheduler address like tcp://host:8786, got '{self.address}'")
         if self.workers < 1 or self.threads_per_worker < 1 or self.branches_per_batch < 1:
@@ -203,24 +204,23 @@ def scene_names() -> list[str]:
     return sorted(p.stem for p in (CONF_DIR / "scene").glob("*.yaml"))
 
 
-_SPECS: dict[tuple[str, int, int], SceneSpec] = {}
-
-
 def load_scene_spec(name: str) -> SceneSpec:
     """One scene's spec from conf/scene/NAME.yaml, validated against the schema.
 
-    Kept per file version (path, mtime, size): stage keys read the specs of every scene they touch, and a
+    Cached per file version (path, mtime, size): stage keys read the specs of every scene they touch, and a
     structured merge costs ~0.1 s. SceneSpec is frozen, so sharing one object is safe.
     """
     path = CONF_DIR / "scene" / f"{name}.yaml"
     if not path.is_file():
         raise ConfigError(f"unknown scene '{name}'; shipped scenes: {', '.join(scene_names())}")
     st = path.stat()
-    version = (str(path), st.st_mtime_ns, st.st_size)
-    if version not in _SPECS:
-        try:
-            node = OmegaConf.merge(OmegaConf.structured(SceneSpec), OmegaConf.load(path))
-            _SPECS[version] = OmegaConf.to_object(node)  # type: ignore[assignment]
-        except OmegaConfBaseException as e:
-            raise ConfigError(f"{path}: {_one_line(e)}") from e
-    return _SPECS[version]
+    return _scene_spec(str(path), st.st_mtime_ns, st.st_size)
+
+
+@functools.lru_cache(maxsize=64)
+def _scene_spec(path: str, _mtime_ns: int, _size: int) -> SceneSpec:
+    try:
+        node = OmegaConf.merge(OmegaConf.structured(SceneSpec), OmegaConf.load(path))
+        return OmegaConf.to_object(node)  # type: ignore[return-value]
+    except OmegaConfBaseException as e:
+        raise ConfigError(f"{path}: {_one_line(e)}") from e

@@ -20,7 +20,7 @@ from singer_core.perception.clipseg import check_weights, folder_digest, load_cl
 from singer_core.perception.clipseg_onnx import CLIPSegOnnx, export_onnx, file_digest, onnx_parity
 from singer_core.perception.clipseg_preprocess import CLIPSegError
 from singer_core.perception.factory import render_camera
-from tasks.stages import clipseg_onnx_path
+from tasks.perception import clipseg_onnx_path
 
 
 def _with_clipseg(overrides: list[str]) -> list[str]:

@@ -1,62 +1,93 @@
-"""The DAG of one composed config as a plan of stage instances, with their keys.
+"""The DAG of one composed config as a plan of stage nodes, with their keys.
 
-Keys depend only on config slices and upstream keys, so the whole plan — including every fan-out
-batch — is known before anything runs: `singer status` compares it with the store, and the flows
-and the plain loop execute it.
+Keys depend only on config slices and upstream keys, so the whole plan — every fan-out batch, training,
+export, every evaluation split and the report — is known before anything runs: `singer status` compares it
+with the store, and the flows submit its nodes (to Prefect, or in this process with runner=inline).
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 from flows.config import SingerConfig, load_scene_spec
-from singer_core.errors import ConfigError
-from tasks import stages as S
+from singer_core.errors import ConfigError, SingerError
+from singer_core.scene.spec import SceneSpec
+from tasks import dataset as D
+from tasks import evaluation as E
+from tasks import perception as P
+from tasks import planning as PL
+from tasks import rollouts as R
+from tasks import scene as S
+from tasks import training as TR
+from tasks.stage import Node
 
 
 @dataclass
 class TargetPlan:
+    """One (scene, query) target's generation nodes."""
+
     scene_name: str
     query: str
-    scene: str
-    centroid: str
-    tree: str
-    trajectories: str
+    scene: Node
+    centroid: Node
+    tree: Node
+    trajectories: Node
     batches: list[list[int]]
-    rollouts: list[str] = field(default_factory=list)
-    perceive: list[str] = field(default_factory=list)
-    shards: list[str] = field(default_factory=list)
+    rollouts: list[Node] = field(default_factory=list)
+    perceive: list[Node] = field(default_factory=list)
+    shards: list[Node] = field(default_factory=list)
 
 
 @dataclass
-class GeneratePlan:
-    specs: dict  # scene name -> SceneSpec
+class Plan:
+    cfg: SingerConfig
+    specs: dict[str, SceneSpec]  # training scenes by name
     targets: list[TargetPlan]
-    dataset: str
-    inputs: dict  # the typed stage inputs shared by every target
+    dataset: Node
 
-    def stage_keys(self) -> list[tuple[str, str, str]]:
-        """(stage, key, label) for every stage instance, upstream first, without duplicates."""
-        out: list[tuple[str, str, str]] = []
-        seen = set()
+    def generation(self) -> list[Node]:
+        """Every generation node, upstream first, without duplicates (a scene shared by targets appears once)."""
+        out = [n for t in self.targets for n in (t.scene, t.centroid, t.tree, t.trajectories,
+                                                 *[m for trio in zip(t.rollouts, t.perceive, t.shards) for m in trio])]
+        return _unique([*out, self.dataset])
 
-        def add(stage: str, key: str, label: str) -> None:
-            if (stage, key) not in seen:
-                seen.add((stage, key))
-                out.append((stage, key, label))
+    @functools.cached_property
+    def learning(self) -> list[Node]:
+        """[history encoder, command policy, ONNX export]."""
+        history = TR.train_history_node(self.dataset, self.cfg.train)
+        command = TR.train_command_node(self.dataset, history, self.cfg.train)
+        return [history, command, TR.onnx_node(command)]
 
-        for t in self.targets:
-            add("scene", t.scene, t.scene_name)
-            add("centroid", t.centroid, f"{t.scene_name} / {t.query}")
-            add("tree", t.tree, f"{t.scene_name} / {t.query}")
-            add("trajectories", t.trajectories, f"{t.scene_name} / {t.query}")
-            for i, (r, p, s) in enumerate(zip(t.rollouts, t.perceive, t.shards)):
-                lab = f"{t.scene_name} / {t.query} / batch {i}"
-                add("rollouts", r, lab)
-                add("perceive", p, lab)
-                add("shard", s, lab)
-        add("dataset", self.dataset, "dataset")
-        return out
+    @property
+    def onnx(self) -> Node:
+        return self.learning[-1]
+
+    @functools.cached_property
+    def evaluation(self) -> list[Node]:
+        """[one node per split, in eval.splits order, then the report]."""
+        cfg = self.cfg
+        if not cfg.eval.splits:
+            raise SingerError("eval.splits is empty; define at least one split in conf/eval/")
+        scenes = {t.scene: load_scene_spec(t.scene) for s in cfg.eval.splits for t in s.targets}
+        splits = [E.split_node(self.onnx, s, {t.scene: scenes[t.scene] for t in s.targets}, cfg.eval, cfg.baseline,
+                               cfg.semantics, cfg.drone, cfg.camera, cfg.render, cfg.sim, cfg.perception,
+                               cfg.randomization, cfg.runtime) for s in cfg.eval.splits]
+        return [*splits, E.report_node(splits, self.onnx, scenes, cfg.sim.goal_radius, cfg.drone.control_hz)]
+
+    def nodes(self) -> list[Node]:
+        """The whole DAG, upstream first."""
+        return [*self.generation(), *self.learning, *self.evaluation]
+
+
+def _unique(nodes: list[Node]) -> list[Node]:
+    seen: set[tuple[str, str]] = set()
+    out = []
+    for n in nodes:
+        if (n.name, n.key) not in seen:
+            seen.add((n.name, n.key))
+            out.append(n)
+    return out
 
 
 def check_consistency(cfg: SingerConfig) -> None:
@@ -83,7 +114,8 @@ def check_consistency(cfg: SingerConfig) -> None:
                           "images were scaled; make them equal")
 
 
-def plan_generate(cfg: SingerConfig) -> GeneratePlan:
+def make_plan(cfg: SingerConfig) -> Plan:
+    """The plan of `cfg`: generation nodes now, training and evaluation nodes when first asked for."""
     check_consistency(cfg)
     specs = {}
     for t in cfg.queries.targets:
@@ -91,32 +123,27 @@ def plan_generate(cfg: SingerConfig) -> GeneratePlan:
             specs[t.scene] = load_scene_spec(t.scene)
         if not t.query.strip():
             raise ConfigError(f"queries.targets has an empty query for scene '{t.scene}'")
-    tree_in = lambda fan: S.TreeInputs(cfg.planner, cfg.sim.collision_min_opacity, cfg.seed, fan)  # noqa: E731
-    traj_in = S.TrajectoryInputs(cfg.planner, cfg.trajectory, cfg.drone, cfg.sim.collision_min_opacity)
-    perc_in = S.perceive_inputs(cfg.camera, cfg.render, cfg.perception, cfg.paths.artifacts)  # checks CLIPSeg weights
-    n_branch = cfg.planner.branches.num_branches
-    bsz = cfg.runner.branches_per_batch
-    batches = [list(range(a, min(n_branch, a + bsz))) for a in range(0, n_branch, bsz)]
+    perceive_in = P.perceive_inputs(cfg.camera, cfg.render, cfg.perception, cfg.paths.artifacts)  # checks CLIPSeg weights
+    n_branch, size = cfg.planner.branches.num_branches, cfg.runner.branches_per_batch
+    batches = [list(range(a, min(n_branch, a + size))) for a in range(0, n_branch, size)]
+    low, high = cfg.drone.u_min.tolist(), cfg.drone.u_max.tolist()
+    scenes: dict[str, Node] = {}
     targets = []
     for t in cfg.queries.targets:
         fan = f"{t.scene}|{t.query}"
-        sk = S.scene_key(specs[t.scene])
-        ck = S.centroid_key(sk, t.query, cfg.semantics)
-        tk = S.tree_key(sk, ck, tree_in(fan))
-        jk = S.trajectories_key(sk, ck, tk, traj_in)
-        tp = TargetPlan(t.scene, t.query, sk, ck, tk, jk, batches)
-        ro_in = rollout_inputs(cfg, fan)
-        for b in batches:
-            rk = S.rollouts_key(sk, jk, ro_in, b)
-            pk = S.perceive_key(sk, ck, rk, perc_in)
-            tp.rollouts.append(rk)
-            tp.perceive.append(pk)
-            tp.shards.append(S.shard_key(rk, pk, cfg.dataset, {"scene": t.scene, "query": t.query}))
+        scene = scenes.setdefault(t.scene, S.scene_node(specs[t.scene]))
+        centroid = S.centroid_node(scene, t.query, cfg.semantics)
+        tree = PL.tree_node(scene, centroid, cfg.planner, cfg.sim.collision_min_opacity, cfg.seed, fan)
+        traj = PL.trajectories_node(scene, centroid, tree, cfg.planner, cfg.trajectory, cfg.drone,
+                                    cfg.sim.collision_min_opacity)
+        tp = TargetPlan(t.scene, t.query, scene, centroid, tree, traj, batches)
+        for i, b in enumerate(batches):
+            ro = R.rollouts_node(scene, traj, b, cfg.randomization, cfg.expert, cfg.drone, cfg.sim, cfg.dataset.steps,
+                                 cfg.seed, fan, label=f"{t.scene} / {t.query} / batch {i}")
+            pe = P.perceive_node(scene, centroid, ro, perceive_in)
+            tp.rollouts.append(ro)
+            tp.perceive.append(pe)
+            tp.shards.append(P.shard_node(ro, pe, cfg.dataset, t.scene, t.query, low, high))
         targets.append(tp)
-    shards = [s for tp in targets for s in tp.shards]
-    return GeneratePlan(specs, targets, S.dataset_key(shards, cfg.dataset),
-                        {"tree": tree_in, "trajectory": traj_in, "perceive": perc_in})
-
-
-def rollout_inputs(cfg: SingerConfig, fanout: str) -> S.RolloutInputs:
-    return S.RolloutInputs(cfg.randomization, cfg.expert, cfg.drone, cfg.sim, cfg.dataset.steps, cfg.seed, fanout)
+    dataset = D.dataset_node([s for tp in targets for s in tp.shards], cfg.dataset)
+    return Plan(cfg, specs, targets, dataset)

@@ -1,24 +1,44 @@
-"""A progress bar per stage for the CLI, fed by Prefect futures as they finish."""
+"""Progress of a run: a bar per stage on a terminal, or one line per finished stage instance in a log.
+
+Under nohup, CI or a scheduler there is no terminal; a bar would print nothing until the end, so each stage
+instance prints one line as it finishes instead: elapsed time of the run, the stage and its label, whether it
+was computed (and in how long, with its throughput) or cached.
+"""
 
 from __future__ import annotations
 
+import sys
+import time
 from collections import defaultdict
+from collections.abc import Callable
+
+# What each stage's summary counts, for a throughput figure in the log lines.
+_COUNTS = {"rollouts": "kept", "perceive": "frames", "shard": "samples", "dataset": "samples",
+           "train_history": "train_samples", "train_command": "train_samples", "evaluate_split": "trials"}
+_UNITS = {"rollouts": "rollouts", "perceive": "frames", "train_history": "samples/epoch",
+          "train_command": "samples/epoch", "evaluate_split": "trials"}
 
 
 class StageProgress:
-    """Collects futures per stage and shows one rich progress bar per stage while they finish."""
+    """bars: rich progress bars (a terminal); lines: one line per finished stage instance on stderr (a log)."""
 
-    def __init__(self, enabled: bool) -> None:
+    def __init__(self, enabled: bool, lines: bool = False) -> None:
         self.enabled = enabled
+        self.lines = lines and not enabled
         self.futures: dict[str, list] = defaultdict(list)
         self.order: list = []
+        self.labels: dict[int, str] = {}
         self._progress = None
+        self._bars: dict[str, int] = {}
+        self._t0 = time.perf_counter()
 
-    def track(self, future, stage: str) -> None:
+    def track(self, future, stage: str, label: str = "") -> None:
         self.futures[stage].append(future)
         self.order.append(future)
+        self.labels[id(future)] = label
 
     def __enter__(self) -> StageProgress:
+        self._t0 = time.perf_counter()
         if self.enabled:
             from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -27,15 +47,44 @@ class StageProgress:
             self._progress.__enter__()
         return self
 
-    def drain(self) -> None:
-        """Block until every tracked future is done, advancing the bars; raises the first failure."""
+    def line(self, stage: str, label: str, record: dict | None, cached: bool) -> None:
+        """One log line for a finished stage instance (lines mode only)."""
+        if not self.lines:
+            return
+        t = time.perf_counter() - self._t0
+        what = "cached"
+        if not cached and record is not None:
+            dt = float(record.get("elapsed_s") or 0.0)
+            what = f"computed in {dt:.1f} s"
+            n = (record.get("summary") or {}).get(_COUNTS.get(stage, ""), 0)
+            if n and dt > 0:
+                what += f", {n / dt:,.0f} {_UNITS.get(stage, 'samples')}/s"
+        print(f"[{t:7.1f} s] {stage:<15} {label:<40} {what}", file=sys.stderr, flush=True)
+
+    def run_inline(self, stage: str, label: str, cached: bool, fn: Callable[[], dict]) -> dict:
+        """Run one stage instance in this process, advancing its bar or printing its line."""
+        if self.enabled and stage not in self._bars:
+            self._bars[stage] = self._progress.add_task(stage, total=None)
+        record = fn()
         if self.enabled:
+            self._progress.advance(self._bars[stage])
+        self.line(stage, label, record, cached)
+        return record
+
+    def drain(self, cached: set[int] | None = None) -> None:
+        """Block until every tracked future is done, advancing the bars (or printing lines); raises the first failure.
+        cached: ids of the futures whose stage was in the store before the run."""
+        if self.enabled or self.lines:
             from prefect.futures import as_completed
 
-            bars = {st: self._progress.add_task(st, total=len(fs)) for st, fs in self.futures.items()}
+            bars = {st: self._progress.add_task(st, total=len(fs)) for st, fs in self.futures.items()} if self.enabled else {}
             owner = {id(f): st for st, fs in self.futures.items() for f in fs}
             for f in as_completed(list(self.order)):
-                self._progress.advance(bars[owner[id(f)]])
+                st = owner[id(f)]
+                if self.enabled:
+                    self._progress.advance(bars[st])
+                elif f.state.is_completed():
+                    self.line(st, self.labels[id(f)], _record(f), id(f) in (cached or set()))
         for f in self.order:
             f.wait()
         # Upstream tasks were submitted first: the first failure in submission order is the cause.
@@ -46,3 +95,10 @@ class StageProgress:
     def __exit__(self, *exc) -> None:
         if self._progress is not None:
             self._progress.__exit__(*exc)
+
+
+def _record(future) -> dict | None:
+    try:
+        return future.result()
+    except Exception:  # noqa: BLE001 - a failed stage is reported by drain() after the loop
+        return None

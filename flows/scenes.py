@@ -1,5 +1,5 @@
-"""Built scenes for the CLI and evaluation: the same content-addressed `scene` stage the DAG uses,
-so `singer render`, `singer scenes`, evaluation and generation share one cache entry per spec."""
+"""Built scenes for the CLI (`singer scenes`, `singer render`): the same content-addressed `scene` stage the
+DAG uses, so the CLI, evaluation and generation share one cache entry per spec."""
 
 from __future__ import annotations
 
@@ -7,11 +7,10 @@ from pathlib import Path
 
 from singer_core.scene import GaussianScene
 from singer_core.scene.spec import SceneSpec
-from tasks import stages as S
-from tasks.store import StageStore
+from tasks.scene import get_scene as _built
+from tasks.stage import StageContext
 
 
 def get_scene(spec: SceneSpec, artifacts: Path) -> GaussianScene:
-    """Load the built scene for ``spec`` from the cache, building (and caching) it if absent."""
-    store = StageStore(artifacts)
-    return S.load_scene(store, S.run_scene(store, spec)["key"])
+    """Load the built scene for ``spec`` from the cache under `artifacts`, building (and caching) it if absent."""
+    return _built(spec, StageContext(str(artifacts)))

@@ -29,11 +29,11 @@ def _resolve(args: list[str]) -> tuple[Path, Path | None]:
         stage = p.parent if (p.parent / MARKER).is_file() and p.parent.parent.name == "dataset" else None
         return p, stage
     from flows.config import load_config
-    from flows.plan import plan_generate
+    from flows.plan import make_plan
 
     cfg = load_config(overrides)
     store = StageStore(cfg.paths.artifacts)
-    key = plan_generate(cfg).dataset
+    key = make_plan(cfg).dataset.key
     if not store.done("dataset", key):
         raise DatasetError(f"the dataset of this config ({key}) does not exist under {store.root}; run `singer generate` "
                            "with the same overrides first, or pass a dataset path")

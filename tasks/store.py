@@ -50,20 +50,36 @@ def storage_error(exc: OSError, what: str, where: Path) -> StorageError:
     return StorageError(f"cannot write {what} under {where}: {exc.strerror or exc} ({name}); {hint}")
 
 
-def _jsonable(obj: Any) -> Any:
+def to_jsonable(obj: Any) -> Any:
+    """Dataclasses, dicts, lists and tuples as plain JSON-able values (what keys and records hash and store)."""
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: _jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+        return {f.name: to_jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
+        return [to_jsonable(v) for v in obj]
     return obj
+
+
+def flatten(tree: Any, prefix: str = "") -> dict[str, Any]:
+    """{"a": {"b": 1}, "c": {}} -> {"a.b": 1, "c": {}}: nested config as dotted keys over its leaves (an empty
+    dict is a leaf). One flattener for MLflow params, Dask settings and `singer status`'s diffs."""
+    tree = to_jsonable(tree)
+    if not isinstance(tree, dict) or not tree:
+        return {prefix[:-1]: tree} if prefix else {}
+    out: dict[str, Any] = {}
+    for k, v in tree.items():
+        if isinstance(v, dict) and v:
+            out.update(flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
 
 
 def stage_key(stage: str, version: str, config: Any, upstream: dict[str, str] | None = None) -> str:
     """The cache key of one stage instance (hex, 20 chars)."""
     blob = json.dumps(
-        {"stage": stage, "version": version, "config": _jsonable(config), "upstream": upstream or {}},
+        {"stage": stage, "version": version, "config": to_jsonable(config), "upstream": upstream or {}},
         sort_keys=True,
         separators=(",", ":"),
     )
@@ -129,9 +145,10 @@ class StageStore:
                 lock.close()
             raise storage_error(e, f"the {stage} stage", final.parent) from e
         try:
+            t0 = time.perf_counter()
             summary = write(tmp) or {}
-            record = {"stage": stage, "key": key, "config": _jsonable(config), "upstream": upstream or {},
-                      "summary": _jsonable(summary)}
+            record = {"stage": stage, "key": key, "config": to_jsonable(config), "upstream": upstream or {},
+                      "summary": to_jsonable(summary), "elapsed_s": round(time.perf_counter() - t0, 3)}
             (tmp / MARKER).write_text(json.dumps(record, indent=1, sort_keys=True))
             fault_point(stage)  # test hook (tasks/faults.py): everything written, nothing published yet
             if final.exists():  # an identical output landed meanwhile (or a broken one: replace it)

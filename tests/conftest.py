@@ -91,6 +91,6 @@ def smoke_pipeline(prefect_server, tmp_path_factory):
     art = tmp_path_factory.mktemp("pipeline")
     os.environ.pop("MLFLOW_TRACKING_URI", None)
     configure(art)  # the MLflow sqlite store of this artifacts root
-    from flows.learn import pipeline_flow
+    from flows.pipeline import pipeline_flow
 
     return art, pipeline_flow(["experiment=smoke", f"paths.artifacts={art}"])

@@ -11,7 +11,7 @@ dask:                    # Dask settings while a run lasts (they shape the Local
         # CPU in a worker. null leaves glibc's own adaptive threshold.
         MALLOC_TRIM_THRESHOLD_: null
     worker:
-      preload: [tasks.generate]  # import the stage code as the workers start, side by side, not at each one's first task
+      preload: [tasks.catalog]  # import the stage code as the workers start, side by side, not at each one's first task
       profile:
         enabled: false   # the statistical profiler samples every worker thread's stack every 10 ms
     scheduler:

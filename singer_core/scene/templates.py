@@ -13,7 +13,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from singer_core.scene.spec import PartSpec
+from singer_core.scene.part import PartSpec
 
 Color = list[float]
 BLACK, DARK, STEEL, WHITE = [0.08, 0.08, 0.09], [0.2, 0.2, 0.22], [0.55, 0.57, 0.6], [0.92, 0.92, 0.9]

@@ -95,7 +95,7 @@
   expect: ["render.backend must be one of", "'vulkan'"]
 - id: unknown_runner
   args: [status, runner.kind=slurm]
-  expect: ["runner.kind must be local or dask, got 'slurm'"]
+  expect: ["runner.kind must be inline, local or dask, got 'slurm'"]
 - id: nan_pose
   args: [status, "pose=[0.0,0.0,-1.0,nan]"]
   expect: ["pose must be empty or [x, y, z, yaw_deg] of 4 finite numbers"]

@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
 import pytest
-from omegaconf import OmegaConf
 
 from singer_core.dynamics import (
     INPUT_DIM,
@@ -27,14 +25,12 @@ from singer_core.dynamics import (
 )
 from singer_core.errors import ConfigError
 from singer_core.geometry import quat_from_axis_angle, quat_to_rotmat, yaw_of
-
-YAML = Path(__file__).resolve().parents[2] / "conf" / "drone" / "default.yaml"
+from tests.configs import load_group
 
 
 @pytest.fixture(scope="module")
 def params() -> DroneParams:
-    cfg = OmegaConf.merge(OmegaConf.structured(DroneParams), OmegaConf.load(YAML))
-    return OmegaConf.to_object(cfg)
+    return load_group(DroneParams, "drone/default")
 
 
 def random_batch(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

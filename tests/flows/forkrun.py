@@ -75,13 +75,11 @@ def main() -> None:
     import onnxruntime  # noqa: F401
 
     import flows.cli  # noqa: F401 - everything a command imports, before forking
-    import flows.evaluate  # noqa: F401
-    import flows.generate  # noqa: F401
-    import flows.learn  # noqa: F401
+    import flows.pipeline  # noqa: F401
     import flows.status  # noqa: F401
     import flows.verify  # noqa: F401
-    import tasks.generate  # noqa: F401
-    import tasks.learn  # noqa: F401
+    import tasks.catalog  # noqa: F401
+    import tasks.prefect_tasks  # noqa: F401
     from flows.config import load_config
 
     load_config(["experiment=smoke"])  # Hydra's plugin discovery and the schema, once

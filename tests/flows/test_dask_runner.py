@@ -44,7 +44,7 @@ def test_two_worker_processes_survive_a_worker_dying_mid_task_and_give_the_local
     half a second into it. Dask reruns the task (and the upstream results that died with the worker) on a live
     worker; the dataset equals the local runner's. (How the batches spread over workers is Dask's scheduling, timed
     by benchmarks/bench_factory.py, not asserted here.)"""
-    from flows.generate import generate_flow
+    from flows.pipeline import generate_flow
 
     ref_art, ref = smoke_pipeline
     log, marker = tmp_path / "executions.jsonl", tmp_path / "killed.json"
@@ -54,7 +54,7 @@ def test_two_worker_processes_survive_a_worker_dying_mid_task_and_give_the_local
     art = seeded(ref_art, tmp_path / "art", UPSTREAM)
     probe = Path(__file__).with_name("dask_probe.py")  # a file path: workers need not find the tests package
     out = generate_flow(SMOKE + [f"paths.artifacts={art}", "runner=dask", "runner.workers=2", "runner.threads_per_worker=1",
-                                 f"runner.dask.distributed.worker.preload=[tasks.generate,'{probe}']"])
+                                 f"runner.dask.distributed.worker.preload=[tasks.catalog,'{probe}']"])
     for stage in ("rollouts", "perceive", "shard", "dataset"):  # computed on the workers
         assert out["stages"][stage] == {"computed": ref["stages"][stage]["computed"], "cached": 0}, out["stages"]
     same_dataset(out, ref)
@@ -71,7 +71,7 @@ def test_attaches_to_an_existing_cluster_by_address(smoke_pipeline, tmp_path):
     """A cluster someone else started (here an in-process one): the flow submits to it and leaves it running."""
     from distributed import Client, LocalCluster
 
-    from flows.generate import generate_flow
+    from flows.pipeline import generate_flow
 
     ref_art, ref = smoke_pipeline
     art = seeded(ref_art, tmp_path / "art", ("scene", "centroid", "tree", "trajectories", "rollouts", "perceive",

@@ -74,33 +74,30 @@ def temporaries(art: Path) -> list[Path]:
 
 def stale(cfg) -> set[tuple[str, str]]:
     """What `singer status` says the next run must compute (generation stages) plus the learning stages not done."""
-    from flows.learn import learn_keys
-    from flows.plan import plan_generate
+    from flows.plan import make_plan
     from flows.status import stage_status
     from tasks.store import StageStore
 
     out = {(r["stage"], r["key"]) for r in stage_status(cfg) if r["state"] == "stale"}
-    store, keys = StageStore(cfg.paths.artifacts), learn_keys(cfg, plan_generate(cfg).dataset)
-    from flows.evaluate import eval_key
-
-    keys["evaluate"] = eval_key(cfg, keys["onnx"])
-    return out | {(st, k) for st, k in keys.items() if not store.done(st, k)}
+    plan, store = make_plan(cfg), StageStore(cfg.paths.artifacts)
+    later = [*plan.learning, plan.evaluation[-1]]
+    return out | {(n.name, n.key) for n in later if not store.done(n.name, n.key)}
 
 
 @pytest.fixture(scope="module")
 def chain(smoke_pipeline, tmp_path_factory):
     """Run the interrupted chain once; returns what each step observed (the tests below assert on it)."""
     from flows.config import load_config
-    from flows.plan import plan_generate
+    from flows.plan import make_plan
 
     ref_art, _ = smoke_pipeline
     art = tmp_path_factory.mktemp("faults")
     ov = SMOKE + [f"paths.artifacts={art}"]
     cfg = load_config(ov)
-    plan = plan_generate(cfg)
+    plan = make_plan(cfg)
     t = plan.targets[0]
-    for stage, key in (("scene", t.scene), ("centroid", t.centroid), ("tree", t.tree), ("trajectories", t.trajectories)):
-        shutil.copytree(ref_art / "cache" / stage / key, art / "cache" / stage / key)
+    for n in (t.scene, t.centroid, t.tree, t.trajectories):
+        shutil.copytree(ref_art / "cache" / n.name / n.key, art / "cache" / n.name / n.key)
     t0, cpu0 = time.perf_counter(), resource.getrusage(resource.RUSAGE_CHILDREN)
     singer = Singer(tmp_path_factory.mktemp("fault-logs"))
     print(f"forkrun ready in {time.perf_counter() - t0:.1f} s", file=sys.stderr)

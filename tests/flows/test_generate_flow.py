@@ -10,7 +10,7 @@ SMOKE = ["experiment=smoke"]
 
 @pytest.fixture(scope="module")
 def flow(prefect_server):
-    from flows.generate import generate_flow
+    from flows.pipeline import generate_flow
 
     return generate_flow
 
@@ -39,15 +39,11 @@ def test_cache_behaviour_across_config_changes(flow, tmp_path):
     assert set(computed(rnd)) == {"rollouts", "perceive", "shard", "dataset"}
     assert rnd["dataset_key"] != first["dataset_key"]
     # ... and `singer status` predicted exactly that set.
-    from flows.evaluate import learn_and_evaluate_keys
-    from flows.learn import learn_keys
-    from flows.plan import plan_generate
+    from flows.plan import make_plan
 
-    cfg = load_config(change)
-    plan = plan_generate(cfg)
-    downstream = {(st, k) for st, k, _ in plan.stage_keys() if st in {"rollouts", "perceive", "shard", "dataset"}}
-    keys = learn_keys(cfg, plan.dataset)
-    later = {(st.split(":")[0], k) for st, k in {**keys, **learn_and_evaluate_keys(cfg, keys)}.items()}
+    plan = make_plan(load_config(change))
+    downstream = {(n.name, n.key) for n in plan.generation() if n.name in {"rollouts", "perceive", "shard", "dataset"}}
+    later = {(n.name, n.key) for n in [*plan.learning, *plan.evaluation]}
     assert {st for st, _ in later} == {"train_history", "train_command", "onnx", "evaluate_split", "evaluate"}
     assert predicted == downstream | later  # training, export, each split and the report follow the new dataset
     assert sum(rnd["stages"][s]["computed"] for s in rnd["stages"]) == len(downstream)

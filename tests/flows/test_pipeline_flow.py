@@ -10,7 +10,7 @@ SMOKE = ["experiment=smoke"]
 
 @pytest.fixture(scope="module")
 def pipeline(smoke_pipeline):
-    from flows.learn import pipeline_flow
+    from flows.pipeline import pipeline_flow
 
     art, first = smoke_pipeline  # the session's first smoke pipeline (tests/conftest.py), shared with test_faults
     return pipeline_flow, art, first

@@ -27,7 +27,8 @@ from singer_core.perception.factory import make_backend, perceive_sequences, ren
 from singer_core.perception.semantic_field import PerceptionParams, SemanticFieldBackend
 from singer_core.render import RenderOutput, RenderParams, make_renderer
 from singer_core.render.camera import CameraParams
-from tasks import stages as S
+from tasks import perception as S
+from tasks.stage import StageContext, node, run_stage
 from tasks.store import StageStore, stage_key
 from tests.perception.test_factory import box_scene, rollout_states
 
@@ -260,12 +261,12 @@ def test_cli_export_writes_the_model_and_a_parity_report(weights, tmp_path):
 def test_stage_key_follows_backend_and_weights_content_not_paths(weights, tmp_path):
     cam, rp = CameraParams(16, 12, 80.0, 0.05, 50.0), RenderParams()
     sem = PerceptionParams("semantic_field", "max", 1e-6, 12.0)
-    key = lambda p: S.perceive_key("scene", "centroid", "rollouts", p)  # noqa: E731
+    key = lambda inputs: node(S.PERCEIVE, inputs, scene="scene", centroid="centroid", rollouts="rollouts").key  # noqa: E731
     k_sem = key(S.perceive_inputs(cam, rp, sem, tmp_path))
     # The semantic-field key is what it was before CLIPSeg existed: existing caches stay valid.
     legacy = {"camera": cam, "render": {k: v for k, v in rp.__dict__.items() if k != "max_batch"},
               "perception": {"backend": "semantic_field", "normalizer": "max", "eps": 1e-6}}
-    assert k_sem == stage_key("perceive", S.VERSIONS["perceive"], legacy, {"scene": "scene", "centroid": "centroid",
+    assert k_sem == stage_key("perceive", S.PERCEIVE.version, legacy, {"scene": "scene", "centroid": "centroid",
                                                                             "rollouts": "rollouts"})
     k_clip = key(S.perceive_inputs(cam, rp, params(weights), tmp_path))
     moved = tmp_path / "elsewhere"
@@ -293,8 +294,8 @@ def test_perceive_stage_renders_rgb_for_clipseg_and_writes_policy_images(weights
     store.publish("centroid", "ce", centroid)
     store.publish("rollouts", "ro", lambda d: np.savez(d / "rollouts.npz", states=states) or {})
     inputs = S.perceive_inputs(cam, rp, p, tmp_path)
-    rec = S.run_perceive(store, "sc", "ce", "ro", inputs, "cpu", clipseg=model)
-    assert rec["summary"]["frames"] == 12 and rec["config"]["perception"]["clipseg"]["weights_digest"] == inputs.weights_digest
+    rec = run_stage(node(S.PERCEIVE, inputs, scene="sc", centroid="ce", rollouts="ro"), StageContext(str(tmp_path)))
+    assert rec["summary"]["frames"] == 12 and rec["config"]["perception"]["clipseg"]["weights_digest"] == inputs["weights_digest"]
     with np.load(store.path("perceive", rec["key"]) / "obs.npz") as z:
         image, semantic = z["image"], z["semantic"]
     assert image.shape == (3, 4, 3, 12, 16) and image.dtype == np.uint8 and semantic.shape == (3, 4, 12, 16)

@@ -13,13 +13,13 @@ import numba
 import numpy as np
 import pytest
 import torch
-from omegaconf import OmegaConf
 
 from singer_core.errors import ConfigError
 from singer_core.geometry import quat_from_euler
 from singer_core.render import CameraParams, RenderParams, TorchSplatRenderer, cpu_composite
-from singer_core.scene import build_scene, load_scene_spec
+from singer_core.scene import build_scene
 from singer_core.scene.gaussian_scene import rgb_to_sh_dc
+from tests.configs import load_group, scene_spec
 from tests.render.test_torch_backend import CAM, make_scene, random_scene
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
@@ -57,9 +57,8 @@ def random_poses(cam: CameraParams, n: int, lo, hi, seed: int) -> torch.Tensor:
 @pytest.fixture(scope="module")
 def office():
     """The shipped office (56k Gaussians), the policy camera and 16 poses inside it."""
-    scene = build_scene(load_scene_spec(CONF / "scene" / "office.yaml"))
-    cam_cfg = OmegaConf.merge(OmegaConf.structured(CameraParams), OmegaConf.load(CONF / "camera" / "policy.yaml"))
-    cam = OmegaConf.to_object(cam_cfg)
+    scene = build_scene(scene_spec("office"))
+    cam = load_group(CameraParams, "camera/policy")
     return scene, cam, random_poses(cam, 16, scene.bounds_min, scene.bounds_max, seed=0)
 
 
@@ -157,8 +156,7 @@ def test_bad_cpu_compositor_names_the_key():
 
 
 def test_torch_yaml_selects_numba():
-    cfg = OmegaConf.merge(OmegaConf.structured(RenderParams), OmegaConf.load(CONF / "render" / "torch.yaml"))
-    assert OmegaConf.to_object(cfg).cpu_compositor == "numba"
+    assert load_group(RenderParams, "render/torch").cpu_compositor == "numba"
 
 
 def test_no_writable_cache_dir_falls_back_to_uncached_jit(monkeypatch):

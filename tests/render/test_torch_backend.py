@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 import torch
-from omegaconf import OmegaConf
 
 from singer_core.errors import ConfigError, RenderError
 from singer_core.geometry import quat_from_euler, quat_to_rotmat
 from singer_core.render import CameraParams, RenderParams, TorchSplatRenderer, make_renderer
 from singer_core.render.sh_eval import SH_C1, sh_to_rgb
 from singer_core.scene.gaussian_scene import GaussianScene, rgb_to_sh_dc
+from tests.configs import load_group
 
 CAM = CameraParams(width=65, height=49, hfov_deg=90.0, near=0.05, far=100.0)  # fx = 32.5, centre (32.5, 24.5)
 EYE = torch.eye(4)[None]  # camera at the world origin looking along world +z
@@ -286,15 +286,13 @@ def test_cpu_and_cuda_agree():
 # --- configuration and errors ---------------------------------------------------------------
 @pytest.mark.parametrize("name", ["torch", "gsplat"])
 def test_render_yaml_loads_into_params(name):
-    cfg = OmegaConf.merge(OmegaConf.structured(RenderParams), OmegaConf.load(f"conf/render/{name}.yaml"))
-    params = OmegaConf.to_object(cfg)
+    params = load_group(RenderParams, f"render/{name}")
     assert isinstance(params, RenderParams) and params.backend == name
 
 
 @pytest.mark.parametrize("name", ["reference", "policy"])
 def test_camera_yaml_loads_into_camera_params(name):
-    cfg = OmegaConf.merge(OmegaConf.structured(CameraParams), OmegaConf.load(f"conf/camera/{name}.yaml"))
-    cam = OmegaConf.to_object(cfg)
+    cam = load_group(CameraParams, f"camera/{name}")
     assert isinstance(cam, CameraParams) and cam.width / cam.height == pytest.approx(16 / 9)
 
 

@@ -22,12 +22,12 @@ from singer_core.scene import (
     area_extent,
     build_object,
     build_scene,
-    load_scene_spec,
     object_parts,
     parts_bbox,
 )
 from singer_core.scene.primitives import sample_box, sample_cylinder, sample_ellipsoid, surfel_frames, texture_colors
 from singer_core.scene.spec import TEXTURES
+from tests.configs import load_group, scene_spec
 
 CONF = Path(__file__).resolve().parents[2] / "conf" / "scene"
 SHIPPED = sorted(p.stem for p in CONF.glob("*.yaml"))
@@ -45,9 +45,8 @@ def _uses_asset(spec: SceneSpec) -> bool:
 
 
 def load(name: str) -> SceneSpec:
-    """The Hydra-style structured merge the lead's entry point performs."""
-    cfg = OmegaConf.merge(OmegaConf.structured(SceneSpec), OmegaConf.load(CONF / f"{name}.yaml"))
-    spec = OmegaConf.to_object(cfg)
+    """The factory's own loader (flows.config.load_scene_spec: Hydra's structured merge)."""
+    spec = scene_spec(name)
     assert isinstance(spec, SceneSpec)
     return spec
 
@@ -77,7 +76,7 @@ def test_shipped_scene_builds_within_budget(name, built):
     assert 10_000 <= scene.num_gaussians <= 100_000
     assert np.all(scene.bounds_min < scene.bounds_max)
     assert json.loads(json.dumps(scene.meta["spec"])) == spec.to_dict()
-    assert load_scene_spec(CONF / f"{name}.yaml") == spec
+    assert load_group(SceneSpec, CONF / f"{name}.yaml") == spec  # a plain structured merge gives the same spec
     counts = np.bincount(scene.object_ids, minlength=len(scene.objects))
     assert (counts > 0).all(), "every object (structure included) has Gaussians"
     assert "floor" in scene.labels if spec.kind == "indoor" else "ground" in scene.labels
@@ -265,10 +264,13 @@ def test_bad_specs_name_the_key(overrides, message):
         _spec_from(overrides)
 
 
-def test_unknown_yaml_key_is_a_config_error(tmp_path):
-    bad = tmp_path / "typo.yaml"
-    bad.write_text("name: typo\nfloor_colour: [0.1, 0.2, 0.3]\n")
+def test_unknown_yaml_key_is_a_config_error(tmp_path, monkeypatch):
+    import flows.config
+
+    (tmp_path / "scene").mkdir()
+    (tmp_path / "scene" / "typo.yaml").write_text("name: typo\nfloor_colour: [0.1, 0.2, 0.3]\n")
+    monkeypatch.setattr(flows.config, "CONF_DIR", tmp_path)
     with pytest.raises(ConfigError, match="floor_colour"):
-        load_scene_spec(bad)
-    with pytest.raises(ConfigError, match="does not exist"):
-        load_scene_spec(tmp_path / "missing.yaml")
+        flows.config.load_scene_spec("typo")
+    with pytest.raises(ConfigError, match="unknown scene 'missing'; shipped scenes: typo"):
+        flows.config.load_scene_spec("missing")

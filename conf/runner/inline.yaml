@@ -1,0 +1,6 @@
+kind: inline             # every stage in this process, one after the other, no Prefect server (same store, keys, outputs)
+workers: 1               # (Dask only)
+threads_per_worker: 1    # torch CPU threads for the render stages (1, as runner=local: the same numbers bit for bit)
+address: ""              # (Dask only)
+branches_per_batch: 8    # branches per rollout / render / shard stage instance
+dask: {}                 # (Dask only)

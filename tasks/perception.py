@@ -1,0 +1,155 @@
+"""Perception and shard stages: render + perceive each rollout batch, then write it as one Zarr part."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from singer_core.data import DatasetParams, ShardWriter
+from singer_core.perception.factory import make_backend, perceive_sequences, render_camera
+from singer_core.perception.semantic_field import PerceptionParams
+from singer_core.render import RenderParams, make_renderer
+from singer_core.render.camera import CameraParams
+from singer_core.threads import torch_threads
+from tasks.planning import stable_id
+from tasks.rollouts import load_rollouts
+from tasks.scene import centroid_query, load_centroid, load_scene
+from tasks.stage import Node, Stage, StageContext, drop, node
+
+
+# --- render + perceive (per rollout batch) -------------------------------------------------------
+def clipseg_onnx_path(perception: PerceptionParams, artifacts: str | Path) -> Path:
+    """perception.clipseg.onnx, or <artifacts>/perception/clipseg.onnx when it is empty."""
+    path = perception.clipseg.onnx if perception.clipseg else ""
+    return Path(path) if path else Path(artifacts) / "perception" / "clipseg.onnx"
+
+
+def perceive_inputs(camera: CameraParams, render: RenderParams, perception: PerceptionParams,
+                    artifacts: str | Path) -> dict:
+    """The perceive stage's inputs. For CLIPSeg this checks the weights folder (and the ONNX export for
+    engine=onnx) before any work and fingerprints their content once per plan: the key follows the content
+    (weights_digest, onnx_digest), not the folders' paths."""
+    inputs = {"camera": camera, "render": render, "perception": perception, "weights_digest": "", "onnx_digest": ""}
+    if perception.backend != "clipseg":
+        return inputs
+    from singer_core.perception.clipseg import check_weights, folder_digest
+    from singer_core.perception.clipseg_onnx import check_onnx, file_digest
+
+    c = perception.clipseg
+    inputs["weights_digest"] = folder_digest(check_weights(c.weights))
+    if c.engine == "onnx":
+        onnx = clipseg_onnx_path(perception, artifacts)
+        inputs["onnx_digest"] = file_digest(check_onnx(onnx))
+        c = dataclasses.replace(c, onnx=str(onnx))
+    return {**inputs, "perception": dataclasses.replace(perception, clipseg=c)}
+
+
+def _perceive_slice(inputs: dict) -> dict:
+    """Semantic field: camera, render and normaliser. CLIPSeg adds what changes its numbers — the weights'
+    and export's content, engine, score, render scale — and leaves out where files live and batch sizes."""
+    p: PerceptionParams = inputs["perception"]
+    perception = drop(p, "rate_hz", "clipseg")
+    if p.backend == "clipseg":
+        c = p.clipseg
+        what = {"engine": c.engine, "score": c.score, "render_scale": c.render_scale,
+                "weights_digest": inputs["weights_digest"]}
+        if c.engine == "onnx":
+            what |= {"onnx_dtype": c.onnx_dtype, "onnx_digest": inputs["onnx_digest"]}
+        perception["clipseg"] = what
+    return {"camera": inputs["camera"], "render": drop(inputs["render"], "max_batch"), "perception": perception}
+
+
+@functools.lru_cache(maxsize=2)
+def clipseg_model(weights: str, digest: str, device: str):
+    """One loaded CLIPSeg checkpoint per process, weights content and device: loading takes seconds and would
+    otherwise repeat for every rollout batch."""
+    from singer_core.perception.clipseg import load_clipseg
+
+    return load_clipseg(weights, device, digest)
+
+
+def _perceive_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
+    """CLIPSeg frames are RGB renders at `render_camera`'s resolution; the semantic field renders the query's
+    similarity channel. ctx.threads pins torch's CPU threads while rendering: more threads than free cores
+    makes CPU splatting 10-50x slower."""
+    inp = n.inputs
+    camera, perception = inp["camera"], inp["perception"]
+    sc = load_scene(ctx.input(n, "scene"))
+    _, scores = load_centroid(ctx.input(n, "centroid"))
+    states = load_rollouts(ctx.input(n, "rollouts"))["states"].astype(np.float64)
+    renderer = make_renderer(sc, render_camera(perception, camera), inp["render"], ctx.device)
+    clipseg = None
+    if perception.backend == "clipseg":  # onnx runs the images; torch only encodes the query
+        dev = "cpu" if perception.clipseg.engine == "onnx" else ctx.device
+        clipseg = clipseg_model(perception.clipseg.weights, inp["weights_digest"], dev)
+    backend = make_backend(perception, centroid_query(ctx.input(n, "centroid")), (camera.height, camera.width),
+                           ctx.device, clipseg=clipseg, weights_digest=inp["weights_digest"])
+    sim = torch.as_tensor(scores, dtype=torch.float32, device=str(getattr(renderer, "device", ctx.device)))
+    if len(states):
+        with torch_threads(ctx.threads):
+            images, semantic = perceive_sequences(backend, renderer, camera, states, sim)
+    else:
+        images = np.zeros((0, 0, 3, camera.height, camera.width), np.uint8)
+        semantic = np.zeros((0, 0, camera.height, camera.width), np.float32)
+    np.savez(tmp / "obs.npz", image=images, semantic=semantic.astype(np.float16))
+    return {"frames": int(images.shape[0] * images.shape[1] if images.ndim == 5 else 0)}
+
+
+PERCEIVE = Stage("perceive", "render + perceive", "1", "perception",
+                 "camera, render (without max_batch), perception (without rate_hz; CLIPSeg: weights and export content)",
+                 {"scene": "scene", "centroid": "centroid", "rollouts": "rollouts"}, _perceive_body, _perceive_slice)
+
+
+def perceive_node(scene: Node, centroid: Node, rollouts: Node, inputs: dict) -> Node:
+    """inputs: from `perceive_inputs` (computed once per plan: it fingerprints CLIPSeg weights)."""
+    return node(PERCEIVE, inputs, rollouts.label, scene=scene, centroid=centroid, rollouts=rollouts)
+
+
+# --- shard (per rollout batch) -------------------------------------------------------------------
+def _shard_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
+    """ids: {"scene": name, "query": text}; ids in the arrays are stable hashes of those names."""
+    ids, dataset = n.inputs["ids"], n.inputs["dataset"]
+    ro = load_rollouts(ctx.input(n, "rollouts"))
+    with np.load(ctx.input(n, "perceive") / "obs.npz") as z:
+        obs = {k: z[k] for k in z.files}
+    r, t = ro["states"].shape[:2]
+    if r == 0:
+        return {"samples": 0}
+    sid, qid = stable_id("scene", ids["scene"]), stable_id("query", ids["query"])
+    rep = lambda a: np.repeat(np.asarray(a, np.int32), t)  # noqa: E731 - per-rollout id -> per-sample
+    batch = {
+        "image": obs["image"].reshape(r * t, *obs["image"].shape[2:]),
+        "semantic": obs["semantic"].reshape(r * t, *obs["semantic"].shape[2:]),
+        "state": ro["states"].reshape(r * t, -1),
+        "action": ro["actions"].reshape(r * t, -1),
+        "theta": np.repeat(ro["theta"], t, axis=0),
+        "t": np.tile(ro["t"], r),
+        "scene_id": np.full(r * t, sid, np.int32),
+        "query_id": np.full(r * t, qid, np.int32),
+        "tree_id": np.full(r * t, stable_id("tree", ids["scene"], ids["query"]), np.int32),
+        "branch_id": rep(ro["branch_ids"]),
+        "rollout_id": rep(ro["rollout_ids"]),
+    }
+    ShardWriter(tmp / "staging", dataset, n.inputs["action_low"], n.inputs["action_high"]).write(
+        0, batch, scenes={sid: ids["scene"]}, queries={qid: ids["query"]})
+    return {"samples": r * t, "windows": r}
+
+
+def _shard_slice(inputs: dict) -> dict:
+    return {"dataset": inputs["dataset"], "ids": inputs["ids"]}  # the action bounds are the drone's, checked only
+
+
+SHARD = Stage("shard", "shard write", "2", "perception", "dataset, the target's scene and query names",
+              {"rollouts": "rollouts", "perceive": "perceive"}, _shard_body, _shard_slice)
+# shard 2: parts record their action bounds (checked again by `singer verify`)
+
+
+def shard_node(rollouts: Node, perceive: Node, dataset: DatasetParams, scene: str, query: str,
+               action_low: list[float], action_high: list[float]) -> Node:
+    inputs = {"dataset": dataset, "ids": {"scene": scene, "query": query}, "action_low": list(action_low),
+              "action_high": list(action_high)}
+    return node(SHARD, inputs, rollouts.label, rollouts=rollouts, perceive=perceive)

@@ -1,0 +1,85 @@
+"""Scene and semantics stages: build each scene once per spec, then locate each query's centroid in it."""
+
+from __future__ import annotations
+
+import functools
+import json
+from pathlib import Path
+
+import numpy as np
+
+from singer_core.scene import GaussianScene, build_scene
+from singer_core.scene.spec import SceneSpec
+from singer_core.semantics import SemanticsParams, label_embeddings, locate, make_encoder, query_scores
+from tasks.stage import Node, Stage, StageContext, node, run_stage
+from tasks.store import to_jsonable
+
+
+# --- scene (per spec) ----------------------------------------------------------------------------
+def _scene_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
+    scene = build_scene(n.inputs)
+    scene.save(tmp / "scene.npz")
+    return {"name": scene.name, "gaussians": scene.num_gaussians, "labels": sorted(set(scene.labels))}
+
+
+SCENE = Stage("scene", "scene build", "1", "scene", "the scene spec (conf/scene/<name>.yaml)", {}, _scene_body)
+
+
+def scene_node(spec: SceneSpec) -> Node:
+    return node(SCENE, spec, spec.name)
+
+
+def load_scene(folder: Path) -> GaussianScene:
+    """The built scene in a scene stage's output folder."""
+    return GaussianScene.load(Path(folder) / "scene.npz")
+
+
+def get_scene(spec: SceneSpec, ctx: StageContext) -> GaussianScene:
+    """The built scene for `spec`, from the store (built and published first if absent): `singer render`,
+    `singer scenes`, evaluation and generation share one cache entry per spec."""
+    n = scene_node(spec)
+    run_stage(n, ctx)
+    return load_scene(ctx.store.path(SCENE.name, n.key))
+
+
+# --- centroid (per scene x query) ----------------------------------------------------------------
+def text_encoder(semantics: SemanticsParams):
+    """One text encoder per process and semantics config: loading MiniLM takes seconds and would otherwise repeat
+    for every centroid and evaluation split. Cached on the config's content (its JSON), not on the object."""
+    return _encoder(json.dumps(to_jsonable(semantics), sort_keys=True))
+
+
+@functools.lru_cache(maxsize=4)
+def _encoder(content: str):
+    return make_encoder(SemanticsParams(**json.loads(content)), "cpu")
+
+
+def _centroid_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
+    query, semantics = n.inputs["query"], n.inputs["semantics"]
+    sc = load_scene(ctx.input(n, "scene"))
+    enc = text_encoder(semantics)
+    emb = label_embeddings(sc, enc)
+    loc = locate(sc, query, enc, semantics, label_emb=emb)
+    scores = query_scores(sc, emb, enc.encode([query])[0], semantics)
+    np.save(tmp / "scores.npy", scores)
+    info = {"query": query, "centroid": loc.centroid.tolist(), "points": int(len(loc.points)),
+            "objects": [sc.objects[i].label for i in loc.object_ids]}
+    (tmp / "centroid.json").write_text(json.dumps(info, indent=1))
+    return info
+
+
+CENTROID = Stage("centroid", "locate centroid", "1", "scene", "query, semantics", {"scene": "scene"}, _centroid_body)
+
+
+def centroid_node(scene: Node, query: str, semantics: SemanticsParams) -> Node:
+    return node(CENTROID, {"query": query, "semantics": semantics}, f"{scene.label} / {query}", scene=scene)
+
+
+def load_centroid(folder: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(centroid [3] world m, per-Gaussian query scores [N]) of a centroid stage's output folder."""
+    folder = Path(folder)
+    return np.array(json.loads((folder / "centroid.json").read_text())["centroid"]), np.load(folder / "scores.npy")
+
+
+def centroid_query(folder: Path) -> str:
+    return json.loads((Path(folder) / "centroid.json").read_text())["query"]

@@ -1,0 +1,132 @@
+"""Stage declarations: the DAG held as data.
+
+A `Stage` is declared once, in the module of its family (`tasks.scene`, `tasks.planning`, ...): its name (the
+store folder), what it reads of the config, its upstream stages, its code version and its body — a plain
+function over singer_core that writes the output into a temporary folder. A `Node` is one instance of a stage
+in a plan: its typed inputs and the keys of the upstream instances it reads. The key is derived from the
+node by one function (`Node.key`), and everything else uses that one key: the plan, `singer status`, the
+Prefect task's cache key (`tasks.prefect_tasks`), the inline runner and `run_stage`, which publishes the
+body's output under it. Adding a stage is one declaration and one body.
+
+    key = hash(stage name, stage version, stage.select(inputs), {role: upstream key})
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from tasks.store import StageStore, stage_key
+
+Body = Callable[["StageContext", "Node", Path], dict]
+
+
+def _same(inputs: Any) -> Any:
+    return inputs
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One box of the DAG.
+
+    name: the store folder (`cache/<name>/<key>/`) and the name hashed into keys; title: what progress bars and
+    the Prefect UI call it; version: bump it when the body's output changes for the same inputs; family: the
+    `tasks` module it lives in; reads: the config slice, in words (the docs' declaration table);
+    upstream: role -> upstream stage name (a role ending in `*` is a family of numbered or named roles, e.g.
+    `shard*` for shard00000, shard00001, ...); body(ctx, node, tmp) -> summary writes the output into `tmp`;
+    select(inputs) -> the config slice hashed into the key and recorded in stage.json (default: all inputs).
+    """
+
+    name: str
+    title: str
+    version: str
+    family: str
+    reads: str
+    upstream: Mapping[str, str]
+    body: Body
+    select: Callable[[Any], Any] = _same
+
+    def upstream_stage(self, role: str) -> str:
+        """The stage name behind an upstream role (`shard00003` -> `shard`)."""
+        if role in self.upstream:
+            return self.upstream[role]
+        for pattern, stage in self.upstream.items():
+            if pattern.endswith("*") and role.startswith(pattern[:-1]):
+                return stage
+        raise KeyError(f"stage {self.name} declares no upstream role {role!r} (declared: {list(self.upstream)})")
+
+
+@dataclass(frozen=True)
+class Node:
+    """One stage instance of a plan. inputs: what the body reads (typed config slices, names, lists);
+    upstream: role -> key of the upstream instance; label: what `singer status` prints beside it."""
+
+    stage: Stage
+    inputs: Any
+    upstream: dict[str, str] = field(default_factory=dict)
+    label: str = ""
+
+    @functools.cached_property
+    def config(self) -> Any:
+        """The config slice this instance's key covers (and its stage.json records)."""
+        return self.stage.select(self.inputs)
+
+    @functools.cached_property
+    def key(self) -> str:
+        return stage_key(self.stage.name, self.stage.version, self.config, self.upstream)
+
+    @property
+    def name(self) -> str:
+        return self.stage.name
+
+    def __reduce__(self):  # cached properties are recomputed where a node lands (a Dask worker)
+        return (Node, (self.stage, self.inputs, self.upstream, self.label))
+
+
+def node(stage: Stage, inputs: Any, label: str = "", **upstream: Node | str) -> Node:
+    """A node whose upstream roles are given as nodes (or keys): `node(TREE, inputs, scene=s, centroid=c)`."""
+    for role in upstream:
+        stage.upstream_stage(role)  # a role the declaration does not have is a bug in the plan
+    return Node(stage, inputs, {r: u if isinstance(u, str) else u.key for r, u in upstream.items()}, label)
+
+
+@dataclass(frozen=True)
+class StageContext:
+    """What a body gets besides its node: where the store is and how to run (none of it enters a key).
+
+    device: torch device of the run; threads: torch CPU threads for the render stages (runner.threads_per_worker);
+    resolved: the run's resolved config, recorded in the dataset's attributes and in MLflow runs."""
+
+    artifacts: str
+    device: str = "cpu"
+    threads: int = 1
+    resolved: dict = field(default_factory=dict)
+
+    @property
+    def store(self) -> StageStore:
+        return StageStore(self.artifacts)
+
+    def input(self, node: Node, role: str) -> Path:
+        """The output folder of the upstream instance `role` of `node`."""
+        return self.store.path(node.stage.upstream_stage(role), node.upstream[role])
+
+
+def run_stage(node: Node, ctx: StageContext) -> dict:
+    """The stage record of `node`: read from the store, or computed by its body and published under its key."""
+    store = ctx.store
+    if store.done(node.name, node.key):
+        return store.record(node.name, node.key)
+    return store.publish(node.name, node.key, lambda tmp: node.stage.body(ctx, node, tmp), node.config, node.upstream)
+
+
+def drop(obj: Any, *names: str) -> dict:
+    """A dataclass as a dict without the named fields (what a stage reads of a config group, minus how it runs)."""
+    import dataclasses
+
+    d = dataclasses.asdict(obj)
+    for n in names:
+        d.pop(n, None)
+    return d

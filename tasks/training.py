@@ -1,0 +1,102 @@
+"""Training stages: history encoder -> command policy -> ONNX export, each tracked as an MLflow run in the
+project's store (only when it actually computes)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+from singer_core.data import DatasetError, verify_dataset
+from singer_core.policy.train import TrainParams
+from tasks.faults import fault_point
+from tasks.stage import Node, Stage, StageContext, node
+from tasks.tracking import mlflow_run
+
+
+def _verified(ctx: StageContext, n: Node) -> Path:
+    """The dataset's path, after checking it: never train on a dataset that lost or changed bytes since it was written."""
+    folder = ctx.input(n, "dataset")
+    report = verify_dataset(folder / "dataset.zarr")
+    if not report.ok:
+        raise DatasetError(f"refusing to train: {report.line()}; run `singer verify` for the full list, delete "
+                           f"{folder} and rerun `singer generate` to rebuild it")
+    return folder / "dataset.zarr"
+
+
+def _train_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
+    import mlflow
+
+    from singer_core.policy.train import train as fit
+
+    stage, train = n.name, n.inputs["train"]
+    ds_path = _verified(ctx, n)
+    with mlflow_run(stage, ctx.resolved, {"stage": stage, "key": n.key, "dataset_key": n.upstream["dataset"]}) as run:
+        mlflow.log_param("dataset_digest", n.upstream["dataset"])
+
+        def on_epoch(st: str, epoch: int, metrics: dict) -> None:
+            mlflow.log_metrics({f"{st}/{k}": float(v) for k, v in metrics.items()
+                                if isinstance(v, (int, float)) and k != "epoch"}, step=epoch)
+            fault_point(f"{stage}.epoch")  # test hook (tasks/faults.py)
+
+        if stage == TRAIN_HISTORY.name:
+            result = fit(ds_path, train, tmp, ctx.device, on_epoch=on_epoch, stages=("history",))
+            best = result.best_val_loss["history"]
+        else:
+            result = fit(ds_path, train, tmp, ctx.device, on_epoch=on_epoch, stages=("command",),
+                         history_checkpoint=ctx.input(n, "history") / "history.pt")
+            best = result.best_val_loss["command"]
+        mlflow.log_metrics({"best_val_loss": best, "train_samples": result.num_train_samples,
+                            "val_samples": result.num_val_samples})
+        for p in Path(tmp).glob("*.pt"):
+            mlflow.log_artifact(str(p), artifact_path="checkpoints")
+        (Path(tmp) / "history.json").write_text(json.dumps(result.history, indent=1))
+        return {"best_val_loss": best, "mlflow_run_id": run.info.run_id, "samples_per_s": result.samples_per_s,
+                "train_samples": result.num_train_samples, "val_samples": result.num_val_samples}
+
+
+TRAIN_HISTORY = Stage("train_history", "train history encoder", "1", "training", "train", {"dataset": "dataset"},
+                      _train_body)
+TRAIN_COMMAND = Stage("train_command", "train command policy", "1", "training", "train",
+                      {"dataset": "dataset", "history": "train_history"}, _train_body)
+
+
+def train_history_node(dataset: Node, train: TrainParams) -> Node:
+    return node(TRAIN_HISTORY, {"train": train}, "history encoder", dataset=dataset)
+
+
+def train_command_node(dataset: Node, history: Node, train: TrainParams) -> Node:
+    return node(TRAIN_COMMAND, {"train": train}, "command policy", dataset=dataset, history=history)
+
+
+# --- ONNX export ---------------------------------------------------------------------------------
+def _onnx_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
+    """Export the trained policy to ONNX, check parity with PyTorch, log it to MLflow as a model."""
+    import mlflow
+    import onnx
+
+    from singer_core.policy.export import export_onnx, onnx_parity_and_latency
+    from singer_core.policy.svnet import load_checkpoint
+
+    model, _ = load_checkpoint(ctx.input(n, "command") / "command.pt")
+    model.eval()
+    path = export_onnx(model, Path(tmp) / "policy.onnx")
+    rep = onnx_parity_and_latency(model, path, batch=4, iters=50, warmup=5, seed=0, threads=1, tol=1e-4)
+    summary = {k: v for k, v in dataclasses.asdict(rep).items() if isinstance(v, (int, float, bool, str))}
+    run_id = ctx.store.record(TRAIN_COMMAND.name, n.upstream["command"])["summary"].get("mlflow_run_id")
+    if run_id:
+        with mlflow.start_run(run_id=run_id):
+            mlflow.log_artifact(str(path), artifact_path="onnx")
+            mlflow.log_metrics({f"onnx/{k}": float(v) for k, v in summary.items()
+                                if isinstance(v, (int, float)) and not isinstance(v, bool)})
+            info = mlflow.onnx.log_model(onnx.load(str(path)), name="policy")
+            summary["model_uri"] = info.model_uri
+    return summary
+
+
+ONNX = Stage("onnx", "ONNX export", "1", "training", "nothing (the trained policy only)", {"command": "train_command"},
+             _onnx_body)
+
+
+def onnx_node(command: Node) -> Node:
+    return node(ONNX, {}, "ONNX export", command=command)
