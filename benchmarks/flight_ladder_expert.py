@@ -42,38 +42,20 @@ def training_tree(artifacts: Path | None, centroid: np.ndarray):
     return None
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int, default=20, help="trials per split (eval.trials_per_split)")
-    ap.add_argument("--splits", default="", help="comma-separated split names (default: all of eval.splits)")
-    ap.add_argument("--artifacts", type=Path, default=None, help="stage cache with the training trees")
-    ap.add_argument("--out", type=Path, default=Path("/tmp/flight_ladder_expert"))
-    ap.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. experiment=quick eval.duration_s=15")
-    args = ap.parse_args(argv)
-
-    from flows.config import load_config
-    from singer_core.control import MPCExpert, TreeExpert, TreeExpertParams
-    from singer_core.evaluation import ExpertController, FlightSetup, evaluate, prepare_task, split_seed, summarize
-    from singer_core.evaluation.report import markdown_table, write_report
+def prepare_targets(cfg, wanted: list[str], artifacts: Path | None, splits=None) -> tuple[dict, dict, dict, dict]:
+    """(scenes by name, tasks by split, trees by (scene, query), tree sources by "scene|query") for the wanted
+    splits (of `splits`, default cfg.eval.splits): scenes built from conf/scene, queries located as the
+    evaluation does, trees from the stage cache when one was grown from the same centroid (training
+    queries), else grown here with cfg.planner."""
+    from singer_core.evaluation import prepare_task, split_seed
     from singer_core.planning import RRTStar
     from singer_core.scene import build_scene
     from singer_core.scene.spec import load_scene_spec
     from singer_core.semantics import make_encoder
 
-    torch.set_num_threads(1)
-    load0 = os.getloadavg()
-    cfg = load_config(args.overrides)
-    tree_params = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TreeExpertParams),
-                                                      OmegaConf.load(ROOT / "conf" / "expert" / "tree_expert.yaml")))
-    params = dataclasses.replace(cfg.eval, trials_per_split=args.trials, video_trials=0)
-    wanted = [s for s in args.splits.split(",") if s] or [s.name for s in params.splits]
-    setup = FlightSetup(cfg.drone, cfg.camera, cfg.render, cfg.sim, cfg.perception, cfg.randomization, cfg.device)
     encoder = make_encoder(cfg.semantics, "cpu")
-    expert = TreeExpert(tree_params, MPCExpert(cfg.expert, cfg.drone), cfg.trajectory)
-
     scenes, tasks, trees, sources = {}, {}, {}, {}
-    t0 = time.perf_counter()
-    for split in params.splits:
+    for split in cfg.eval.splits if splits is None else splits:
         if split.name not in wanted:
             continue
         tasks[split.name] = []
@@ -84,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
             tasks[split.name].append(task)
             if (t.scene, t.query) in trees:
                 continue
-            tree = training_tree(args.artifacts, task.target)
+            tree = training_tree(artifacts, task.target)
             sources[f"{t.scene}|{t.query}"] = "training (stage cache)" if tree is not None else "grown here"
             if tree is None:
                 sc = scenes[t.scene]
@@ -92,6 +74,45 @@ def main(argv: list[str] | None = None) -> int:
                 tree = RRTStar(cfg.planner).build(sc.opaque_points(cfg.sim.collision_min_opacity), sc.bounds_min,
                                                   sc.bounds_max, task.target, rng)
             trees[(t.scene, t.query)] = tree
+    return scenes, tasks, trees, sources
+
+
+def tree_expert_params(overrides: list[str] | None = None):
+    """conf/expert/tree_expert.yaml (plus key=value overrides) as TreeExpertParams (not in the composed
+    config's schema yet)."""
+    from singer_core.control import TreeExpertParams
+
+    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TreeExpertParams),
+                                               OmegaConf.load(ROOT / "conf" / "expert" / "tree_expert.yaml"),
+                                               OmegaConf.from_dotlist(list(overrides or []))))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=20, help="trials per split (eval.trials_per_split)")
+    ap.add_argument("--splits", default="", help="comma-separated split names (default: all of eval.splits)")
+    ap.add_argument("--artifacts", type=Path, default=None, help="stage cache with the training trees")
+    ap.add_argument("--out", type=Path, default=Path("/tmp/flight_ladder_expert"))
+    ap.add_argument("--tree-expert", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a conf/expert/tree_expert.yaml key, e.g. --tree-expert replan_period_s=0.05")
+    ap.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. experiment=quick eval.duration_s=15")
+    args = ap.parse_args(argv)
+
+    from flows.config import load_config
+    from singer_core.control import MPCExpert, TreeExpert
+    from singer_core.evaluation import ExpertController, FlightSetup, evaluate, summarize
+    from singer_core.evaluation.report import markdown_table, write_report
+
+    torch.set_num_threads(1)
+    load0 = os.getloadavg()
+    cfg = load_config(args.overrides)
+    tree_params = tree_expert_params(args.tree_expert)
+    params = dataclasses.replace(cfg.eval, trials_per_split=args.trials, video_trials=0)
+    wanted = [s for s in args.splits.split(",") if s] or [s.name for s in params.splits]
+    setup = FlightSetup(cfg.drone, cfg.camera, cfg.render, cfg.sim, cfg.perception, cfg.randomization, cfg.device)
+    expert = TreeExpert(tree_params, MPCExpert(cfg.expert, cfg.drone), cfg.trajectory)
+    t0 = time.perf_counter()
+    scenes, tasks, trees, sources = prepare_targets(cfg, wanted, args.artifacts)
     print(f"prepared {sum(map(len, tasks.values()))} targets in {time.perf_counter() - t0:.1f} s; trees: "
           + ", ".join(f"{k} ({v}, {trees[tuple(k.split('|'))].num_nodes} nodes)" for k, v in sources.items()), flush=True)
 

@@ -8,3 +8,5 @@ waypoint_tolerance: 0.25   # m; waypoints of the drone-prefixed branch closer th
 hold_radius: 0.2           # m; within this of the tree's root the reference is a hover at the root
 replan_period_s: 1.0       # s; closed loop re-plans at least this often (0: only on tracking error)
 replan_error: 0.5          # m; closed loop re-plans when the drone is farther than this from its reference
+lead_time_s: 0.4           # s; the lead point p + v * this: where a moving drone will be flying straight on
+lead_speed_ratio: 0.8      # try the lead point when joining straight would start slower than this x the drone's speed (0: never)

@@ -8,7 +8,10 @@ drone is already alongside the edge, else its node; so the nearest node, unless 
 it on its way to the node's parent). The head's branch to the root, prefixed by the drone's position
 (waypoints closer than `waypoint_tolerance` merged, as branches are), is shaped into a reference that
 leaves the drone's position at the drone's velocity (`shape_trajectory(..., v0=)`), and the MPC tracks
-it with the drone's true θ = (mass, k_th).
+it with the drone's true θ = (mass, k_th). A fast drone cannot turn on the spot: where joining the tree
+right beside it would make the reference start much slower than the drone flies (a curve too tight for
+its speed, so the MPC would slam the brakes), the tree is joined from its lead point instead, where it
+will be `lead_time_s` later flying straight on, through that point.
 Within `hold_radius` of the root the reference is a hover at the root, looking at the object.
 
 Two uses, one procedure:
@@ -20,7 +23,7 @@ Two uses, one procedure:
 
 A reference that cannot be shaped from the drone's velocity, or whose spline passes closer than
 drone.radius + trajectory.clearance_margin to the scene, falls back to one shaped from rest, then to a
-hover where the drone is; both are counted.
+hover where the drone is; fallbacks are counted.
 """
 
 from __future__ import annotations
@@ -58,6 +61,11 @@ class TreeExpertParams:
     hold_radius: m, within this of the root the reference is a hover at the root
     replan_period_s: s, closed loop re-plans at least this often (0: only on tracking error)
     replan_error: m, closed loop re-plans when the drone is farther than this from its reference
+    lead_time_s: s; the lead point p + v lead_time_s: where a moving drone will be this much later flying
+        straight on (used when that segment is free and at least waypoint_tolerance long)
+    lead_speed_ratio: when the reference joining the tree straight from the drone would start slower than
+        this fraction of the drone's speed (a turn too tight for that speed), the one through the lead point
+        and the node nearest it is tried, and the faster start kept (0: never)
     """
 
     candidates: int = 8
@@ -67,11 +75,14 @@ class TreeExpertParams:
     hold_radius: float = 0.2
     replan_period_s: float = 1.0
     replan_error: float = 0.5
+    lead_time_s: float = 0.4
+    lead_speed_ratio: float = 0.8
 
     def __post_init__(self) -> None:
         if self.candidates < 1:
             raise ConfigError(f"tree_expert.candidates must be >= 1, got {self.candidates}")
-        for key in ("link_clearance", "waypoint_tolerance", "hold_radius", "replan_period_s"):
+        for key in ("link_clearance", "waypoint_tolerance", "hold_radius", "replan_period_s", "lead_time_s",
+                    "lead_speed_ratio"):
             v = getattr(self, key)
             if not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"tree_expert.{key} must be a finite number >= 0, got {v}")
@@ -163,43 +174,74 @@ class TreeExpert:
 
     def _links_free(self, emap: ExpertMap, p: Array, idx: Array) -> Array:
         """[M, k] bool: the segment p[m] -> node idx[m, j] keeps link_clearance from the solid points."""
-        clear = self.params.link_clearance
-        if clear <= 0:
-            return np.ones(idx.shape, bool)
         m, k = idx.shape
-        a = np.repeat(p, k, axis=0)
-        b = emap.tree.nodes[idx.ravel()]
+        return self._segments_free(emap, np.repeat(p, k, axis=0), emap.tree.nodes[idx.ravel()]).reshape(m, k)
+
+    def _segments_free(self, emap: ExpertMap, a: Array, b: Array) -> Array:
+        """a, b: [S, 3] -> [S] bool: the segment a -> b keeps link_clearance from the solid points (batched)."""
+        clear = self.params.link_clearance
+        if clear <= 0 or len(a) == 0:
+            return np.ones(len(a), bool)
         length = np.linalg.norm(b - a, axis=1)
         samples = np.maximum(np.ceil(length / self.params.link_check), 1).astype(np.int64) + 1
-        seg = np.repeat(np.arange(m * k), samples)
+        seg = np.repeat(np.arange(len(a)), samples)
         first = np.cumsum(samples) - samples
         t = (np.arange(seg.size) - first[seg]) / (samples[seg] - 1)
         pts = a[seg] + t[:, None] * (b[seg] - a[seg])
         d, _ = emap.solid.query(pts, distance_upper_bound=clear)
-        blocked = np.zeros(m * k, bool)
+        blocked = np.zeros(len(a), bool)
         blocked[seg[d < clear]] = True
-        return ~blocked.reshape(m, k)
+        return ~blocked
 
-    def reference(self, emap: ExpertMap, x: Array, node: int | None = None) -> tuple[Trajectory, bool]:
-        """The reference from state x [10] through `node` (default: `choose_nodes`) to the root, and
-        whether it fell back (not shaped from x's velocity)."""
+    def lead_points(self, emap: ExpertMap, states: Array) -> tuple[Array, Array]:
+        """states: [M, 10] -> (anchors [M, 3], led [M] bool): where each drone joins the tree from, its lead
+        waypoint p + v lead_time_s if that is at least waypoint_tolerance ahead and the segment is free, else p."""
+        x = np.atleast_2d(np.asarray(states, dtype=np.float64))
+        p, lead = x[:, :3], x[:, :3] + x[:, 3:6] * self.params.lead_time_s
+        led = np.linalg.norm(lead - p, axis=1) >= max(self.params.waypoint_tolerance, 1e-6)
+        led[led] = self._segments_free(emap, p[led], lead[led])
+        return np.where(led[:, None], lead, p), led
+
+    def reference(self, emap: ExpertMap, x: Array, node: int | None = None, lead: Array | None = None,
+                  lead_node: int | None = None) -> tuple[Trajectory, bool]:
+        """The reference from state x [10] via `node` (default: `choose_nodes`) to the root, and whether it
+        fell back (not shaped from x's velocity). lead [3], lead_node: the lead point and the node chosen from
+        it (default: `lead_points`, `choose_nodes`; lead None: none), tried when the direct reference would
+        start slower than lead_speed_ratio x the drone's speed (a turn too tight to make at that speed)."""
         x = np.asarray(x, dtype=np.float64)
-        tree, drone = emap.tree, self.drone
-        if node is None:
-            node = int(self.choose_nodes(emap, x[None, :3])[0])
+        tree, drone, tol = emap.tree, self.drone, self.params.waypoint_tolerance
         root = tree.nodes[tree.root]
         if np.linalg.norm(x[:3] - root) <= self.params.hold_radius:
             return self._hold(root, tree.centroid), False
-        path = dedup_waypoints(np.vstack([x[:3], tree.nodes[tree.path_to_root(node)]]), self.params.waypoint_tolerance)
-        limit = drone.radius + self.trajectory.clearance_margin
-        for v0 in (x[3:6], None):
-            try:
-                traj = shape_trajectory(path, tree.centroid, self.trajectory, drone, v0=v0)
-            except TrajectoryError:
-                continue
-            if v0 is None or emap.solid.query(traj.position)[0].min() >= limit:
-                return traj, v0 is None
-        return self._hold(x[:3], tree.centroid), True
+        if node is None:
+            node = int(self.choose_nodes(emap, x[None, :3])[0])
+            anchor, led = self.lead_points(emap, x[None])
+            lead = anchor[0] if led[0] else None
+            lead_node = int(self.choose_nodes(emap, anchor)[0]) if led[0] else None
+        direct = dedup_waypoints(np.vstack([x[:3], tree.nodes[tree.path_to_root(node)]]), tol)
+        best = self._shape(emap, direct, x[3:6])
+        speed = float(np.linalg.norm(x[3:6]))
+        slow = best is None or np.linalg.norm(best.velocity[0]) < self.params.lead_speed_ratio * speed
+        if slow and lead is not None and lead_node is not None:
+            path = dedup_waypoints(np.vstack([x[:3], lead, tree.nodes[tree.path_to_root(lead_node)]]), tol)
+            led_traj = self._shape(emap, path, x[3:6])
+            if led_traj is not None and (best is None or np.linalg.norm(led_traj.velocity[0]) > np.linalg.norm(best.velocity[0])):
+                best = led_traj
+        if best is not None:
+            return best, False
+        try:  # from rest along the branch: the MPC brakes first
+            return shape_trajectory(direct, tree.centroid, self.trajectory, drone), True
+        except TrajectoryError:
+            return self._hold(x[:3], tree.centroid), True
+
+    def _shape(self, emap: ExpertMap, path: Array, v0: Array) -> Trajectory | None:
+        """path shaped from velocity v0, or None if it cannot be or passes too close to the scene."""
+        try:
+            traj = shape_trajectory(path, emap.tree.centroid, self.trajectory, self.drone, v0=v0)
+        except TrajectoryError:
+            return None
+        clear = emap.solid.query(traj.position)[0].min()
+        return traj if clear >= self.drone.radius + self.trajectory.clearance_margin else None
 
     def _hold(self, position: Array, centroid: Array) -> Trajectory:
         return hold_trajectory(position, centroid, self.drone, self.mpc.horizon * self.drone.dt)
@@ -238,8 +280,11 @@ class TreeExpert:
         m = len(x)
         actions, success, fallbacks = np.empty((m, 4)), np.zeros(m, bool), np.zeros(m, bool)
         nodes = self.choose_nodes(emap, x[:, :3]) if m else np.zeros(0, np.int64)
+        anchors, led = self.lead_points(emap, x) if m else (np.zeros((0, 3)), np.zeros(0, bool))
+        lead_nodes = self.choose_nodes(emap, anchors) if m else np.zeros(0, np.int64)
         for i in range(m):
-            ref, fallbacks[i] = self.reference(emap, x[i], int(nodes[i]))
+            ref, fallbacks[i] = self.reference(emap, x[i], int(nodes[i]), anchors[i] if led[i] else None,
+                                               int(lead_nodes[i]))
             x_ref, u_ref = ref.window(0, self.mpc.horizon, th[i])
             _, actions[i], info = self.mpc.solve(self.mpc.initialize_state(), x[i], x_ref, u_ref, th[i])
             success[i] = info.success

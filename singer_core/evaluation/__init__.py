@@ -2,7 +2,8 @@
 
 `closed_loop` flies controllers (the SV-Net runtime through `PolicyController`, the classical
 baseline) on on-board observations only, and privileged ones (`expert.ExpertController`, the tree
-expert: the ceiling rung) on the true state too; `metrics` turns trials into rates; `report` writes the
+expert: the ceiling rung) on the true state too; `dagger` flies the β-mixture of expert and policy and
+labels what it visited with the expert; `metrics` turns trials into rates; `report` writes the
 JSON, markdown table, figures and video (it imports matplotlib and imageio lazily); `trials_io` keeps
 flown trials on disk between the per-split stages and the report.
 """
@@ -34,6 +35,7 @@ from singer_core.evaluation.closed_loop import (
     sample_starts,
     split_seed,
 )
+from singer_core.evaluation.dagger import MixedController, MixedFlights, dagger_batch, window_starts
 from singer_core.evaluation.expert import ExpertController, ExpertFlights
 from singer_core.evaluation.metrics import FLAGS, MetricsError, Rate, summarize, summarize_group, wilson_interval
 from singer_core.evaluation.report import (
@@ -65,12 +67,15 @@ __all__ = [
     "ExpertFlights",
     "FlightSetup",
     "MetricsError",
+    "MixedController",
+    "MixedFlights",
     "PolicyController",
     "PrivilegedController",
     "Rate",
     "ReportError",
     "TrialResult",
     "classify",
+    "dagger_batch",
     "evaluate",
     "fly_trials",
     "is_privileged",
@@ -86,6 +91,7 @@ __all__ = [
     "summarize",
     "summarize_group",
     "wilson_interval",
+    "window_starts",
     "write_markdown",
     "write_metrics_json",
     "write_report",

@@ -233,7 +233,8 @@ class TrialResult:
     """One flight. positions: [T+1, 3] world m (start included); distance: [T+1] m to the centroid;
     video_rgb / video_heatmap: [T, H, W, 3] uint8 when kept for the MP4, else None. Stopping (issue 14 §3):
     time_in_goal s spent within sim.goal_radius (control steps there x dt), final_speed m/s at the end,
-    ended_in_goal whether the flight ended inside the goal region (a crash there stays a collision)."""
+    ended_in_goal whether the flight ended inside the goal region (a crash there stays a collision).
+    states: [T+1, 10] the true [p, v, q] at every control step (what DAgger relabels)."""
 
     controller: str
     split: str
@@ -261,6 +262,7 @@ class TrialResult:
     time_in_goal: float = 0.0
     final_speed: float = 0.0
     ended_in_goal: bool = False
+    states: np.ndarray | None = None
 
     def to_json(self) -> dict:
         """Summary without the arrays (the trajectory goes to plots, the frames to the MP4)."""
@@ -377,10 +379,11 @@ def fly_trials(controller: Controller, task: EvalTask, setup: FlightSetup, param
     state = sim.reset(x0, theta)
     info = sim.info(state)
     cstate, pstate = (controller.reset(b, task) if privileged else controller.reset(b)), backend.reset(b)
-    positions = np.full((b, steps + 1, 3), np.nan)
+    states = np.full((b, steps + 1, 10), np.nan)
+    states[:, 0] = x0
     dist = np.full((b, steps + 1), np.nan)
     in_view = np.zeros((b, steps + 1), bool)
-    positions[:, 0], dist[:, 0], in_view[:, 0] = x0[:, :3], info.distance, info.in_view
+    dist[:, 0], in_view[:, 0] = info.distance, info.in_view
     end = np.full(b, steps)
     reason = np.array(["timeout"] * b, dtype=object)
     active = ~(state.collided | state.out_of_bounds)
@@ -428,7 +431,7 @@ def fly_trials(controller: Controller, task: EvalTask, setup: FlightSetup, param
                                  (state.out_of_bounds, prev.out_of_bounds)):
             arr_new[~active] = arr_old[~active]  # finished flights stay frozen
         info = sim.info(state)
-        positions[active, k + 1] = state.x[active, :3]
+        states[active, k + 1] = state.x[active]
         dist[active, k + 1], in_view[active, k + 1] = info.distance[active], info.in_view[active]
 
         rot = 2.0 * np.arccos(np.clip(np.abs(np.sum(state.x[:, 6:10] * prev.x[:, 6:10], axis=1)), 0.0, 1.0))
@@ -457,11 +460,12 @@ def fly_trials(controller: Controller, task: EvalTask, setup: FlightSetup, param
             not_in_view=not bool(in_view[i, e]), time_to_goal=float(hit[0] * drone.dt) if reached else None,
             final_distance=float(d_i[-1]), min_distance=float(np.nanmin(d_i)), duration=float(e * drone.dt),
             theta=[float(v) for v in theta[i]], target=np.asarray(task.target, np.float64).copy(),
-            positions=positions[i, : e + 1].copy(), distance=d_i.copy(),
+            positions=states[i, : e + 1, :3].copy(), distance=d_i.copy(),
             video_rgb=video_rgb[i, :e].copy() if i < rec else None,
             video_heatmap=video_heat[i, :e].copy() if i < rec else None,
             time_in_goal=float(np.count_nonzero(d_i[1:] <= setup.sim.goal_radius) * drone.dt),
             final_speed=float(np.linalg.norm(state.x[i, 3:6])), ended_in_goal=bool(d_i[-1] <= setup.sim.goal_radius),
+            states=states[i, : e + 1].copy(),
         ))
     return results
 

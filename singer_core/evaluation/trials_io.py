@@ -14,7 +14,7 @@ import numpy as np
 
 from singer_core.evaluation.closed_loop import TrialResult
 
-_ARRAYS = ("target", "positions", "distance", "video_rgb", "video_heatmap")
+_ARRAYS = ("target", "positions", "distance", "video_rgb", "video_heatmap", "states")
 
 
 def save_trials(trials: Sequence[TrialResult], folder: str | Path) -> list[Path]:
