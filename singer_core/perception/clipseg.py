@@ -33,7 +33,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from singer_core.errors import ConfigError, require
-from singer_core.perception.clipseg_onnx import CHECKPOINT, CLIPSegOnnx, _torch_dtype
+from singer_core.perception.clipseg_onnx import CHECKPOINT, CLIPSegOnnx, torch_dtype
 from singer_core.perception.clipseg_preprocess import CLIPSegError, PixelSpec, preprocess
 from singer_core.perception.colormap import NormalizerState, RunningNormalizer, heatmap
 from singer_core.render.base import RenderOutput
@@ -204,7 +204,7 @@ class CLIPSeg:
     def __init__(self, model: nn.Module, tokenizer: Any, spec: PixelSpec, device: str, digest: str = "",
                  dtype: str | None = None) -> None:
         self.device = torch.device(device)
-        self.dtype = _torch_dtype(dtype) if dtype else torch.float16 if self.device.type == "cuda" else torch.float32
+        self.dtype = torch_dtype(dtype) if dtype else torch.float16 if self.device.type == "cuda" else torch.float32
         self.model = model.to(self.device, self.dtype).eval()
         self.tokenizer = tokenizer
         self.spec = spec

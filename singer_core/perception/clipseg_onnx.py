@@ -15,7 +15,7 @@ import time
 import warnings
 from dataclasses import asdict
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -23,15 +23,29 @@ import torch
 from singer_core.errors import ConfigError, require
 from singer_core.perception.clipseg_preprocess import CLIPSegError, PixelSpec, preprocess
 
-if TYPE_CHECKING:
-    from singer_core.perception.clipseg import CLIPSeg
+
+class TorchCLIPSeg(Protocol):
+    """What export and the parity check need of a loaded PyTorch CLIPSeg (`clipseg.CLIPSeg`), named here so this lower
+    module (the ONNX engine, which `clipseg.make_engine` builds) does not import the higher one."""
+
+    device: torch.device
+    dtype: torch.dtype
+    net: torch.nn.Module
+    spec: PixelSpec
+    projection_dim: int
+    digest: str
+
+    def encode_query(self, query: str) -> torch.Tensor: ...
+
+    def logits(self, pixel_values: torch.Tensor, conditional_embeddings: torch.Tensor) -> torch.Tensor: ...
 
 CHECKPOINT = "CIDAS/clipseg-rd64-refined"
 INPUT_NAMES = ("pixel_values", "conditional_embeddings")
 OUTPUT_NAME = "logits"
 
 
-def _torch_dtype(name: str) -> torch.dtype:
+def torch_dtype(name: str) -> torch.dtype:
+    """"float32" | "float16" -> the torch dtype."""
     return {"float32": torch.float32, "float16": torch.float16}[name]
 
 
@@ -40,7 +54,7 @@ def file_digest(path: str | os.PathLike[str]) -> str:
         return hashlib.file_digest(fh, "sha256").hexdigest()[:20]
 
 
-def export_onnx(model: CLIPSeg, path: str | os.PathLike[str], dtype: str = "float32", opset: int = 17) -> Path:
+def export_onnx(model: TorchCLIPSeg, path: str | os.PathLike[str], dtype: str = "float32", opset: int = 17) -> Path:
     """Write ``model``'s `CLIPSegLogits` as ONNX (inputs pixel_values, conditional_embeddings; output logits;
     dynamic batch), with the `PixelSpec` and output size in its metadata so a session needs nothing else.
 
@@ -53,7 +67,7 @@ def export_onnx(model: CLIPSeg, path: str | os.PathLike[str], dtype: str = "floa
     if dtype == "float16" and model.device.type != "cuda":
         raise ConfigError("a float16 ONNX export needs device=cuda (its parity check runs PyTorch fp16 on the GPU); "
                           "use perception.clipseg.onnx_dtype=float32 on CPU")
-    tdt = _torch_dtype(dtype)
+    tdt = torch_dtype(dtype)
     net = copy.deepcopy(model.net).to(model.device, tdt).eval()
     spec = model.spec
     ex = (torch.zeros(2, 3, spec.height, spec.width, dtype=tdt, device=model.device),
@@ -146,7 +160,7 @@ class CLIPSegOnnx:
         return out_t.to(torch.float32)
 
 
-def onnx_parity(model: CLIPSeg, session: CLIPSegOnnx, query: str, batch: int, image_hw: tuple[int, int], seed: int,
+def onnx_parity(model: TorchCLIPSeg, session: CLIPSegOnnx, query: str, batch: int, image_hw: tuple[int, int], seed: int,
                 tol: float) -> dict:
     """Compare the ONNX engine with PyTorch on random 8-bit frames of size image_hw, at batch 1 and ``batch``.
 
