@@ -20,7 +20,6 @@ from singer_core.evaluation import (
 )
 from singer_core.policy import PolicyRuntime, SVNet, SVNetConfig
 from tests.evaluation.test_closed_loop import DRONE, SETUP, params
-from tests.evaluation.test_expert import expert, one_thread, task, tree  # noqa: F401 - shared fixtures
 
 
 @pytest.fixture(scope="module")
