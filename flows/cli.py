@@ -328,7 +328,7 @@ def serve(overrides: Overrides = None) -> None:
 @app.command()
 @cli_errors
 def bench(
-    suites: Annotated[list[str] | None, typer.Argument(help="render mpc planner perception policy factory (default: all)")] = None,
+    suites: Annotated[list[str] | None, typer.Argument(help="render mpc planner perception policy factory semantics (default: all)")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the results as one JSON list.")] = False,
     full: Annotated[bool, typer.Option("--full", help="The larger sizes (tens of minutes on 2 cores).")] = False,
 ) -> None:

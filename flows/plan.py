@@ -124,6 +124,7 @@ def make_plan(cfg: SingerConfig) -> Plan:
         if not t.query.strip():
             raise ConfigError(f"queries.targets has an empty query for scene '{t.scene}'")
     perceive_in = P.perceive_inputs(cfg.camera, cfg.render, cfg.perception, cfg.paths.artifacts)  # checks CLIPSeg weights
+    encoder = S.encoder_digest(cfg.semantics)  # checks a CLIP text encoder's folder
     n_branch, size = cfg.planner.branches.num_branches, cfg.runner.branches_per_batch
     batches = [list(range(a, min(n_branch, a + size))) for a in range(0, n_branch, size)]
     low, high = cfg.drone.u_min.tolist(), cfg.drone.u_max.tolist()
@@ -132,7 +133,7 @@ def make_plan(cfg: SingerConfig) -> Plan:
     for t in cfg.queries.targets:
         fan = f"{t.scene}|{t.query}"
         scene = scenes.setdefault(t.scene, S.scene_node(specs[t.scene]))
-        centroid = S.centroid_node(scene, t.query, cfg.semantics)
+        centroid = S.centroid_node(scene, t.query, cfg.semantics, encoder)
         tree = PL.tree_node(scene, centroid, cfg.planner, cfg.sim.collision_min_opacity, cfg.seed, fan)
         traj = PL.trajectories_node(scene, centroid, tree, cfg.planner, cfg.trajectory, cfg.drone,
                                     cfg.sim.collision_min_opacity)

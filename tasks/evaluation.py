@@ -85,11 +85,9 @@ def _report_slice(inputs: dict) -> dict:
 
 
 def _report_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
-    import mlflow
-
     from singer_core.evaluation import load_trials, summarize, write_report
     from singer_core.evaluation.report import markdown_table
-    from tasks.tracking import mlflow_run
+    from tasks.tracking import log_evaluation
 
     inp = n.inputs
     trials = [t for name in inp["splits"] for t in load_trials(ctx.input(n, split_role(name)))]
@@ -99,17 +97,7 @@ def _report_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
         scenes[sc.name] = sc
     files = write_report(trials, tmp, scenes=scenes, fps=inp["fps"], goal_radius=inp["goal_radius"])
     summary = summarize(trials)
-    with mlflow_run("evaluate", ctx.resolved, {"stage": "evaluate", "key": n.key, "onnx_key": inp["onnx"]}) as run:
-        for split, per in summary.items():
-            for ctrl, m in per.items():
-                for group in ("outcomes", "flags"):
-                    for metric, v in m.get(group, {}).items():
-                        if isinstance(v, dict) and "rate" in v:
-                            mlflow.log_metric(f"{split}/{ctrl}/{metric}", float(v["rate"]))
-        for group in files.values():
-            for f in group:
-                mlflow.log_artifact(f, artifact_path="report")
-        run_id = run.info.run_id
+    run_id = log_evaluation(summary, files, ctx.resolved, {"stage": "evaluate", "key": n.key, "onnx_key": inp["onnx"]})
     return {"table": markdown_table(summary), "report": str(ctx.store.path(n.name, n.key) / "report.md"),
             "mlflow_run_id": run_id, "trials": len(trials)}
 

@@ -11,7 +11,8 @@ import numpy as np
 from singer_core.scene import GaussianScene, build_scene
 from singer_core.scene.spec import SceneSpec
 from singer_core.semantics import SemanticsParams, label_embeddings, locate, make_encoder, query_scores
-from tasks.stage import Node, Stage, StageContext, node, run_stage
+from singer_core.semantics.field import query_embedding
+from tasks.stage import Node, Stage, StageContext, drop, node, run_stage
 from tasks.store import to_jsonable
 
 
@@ -60,19 +61,41 @@ def _centroid_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
     enc = text_encoder(semantics)
     emb = label_embeddings(sc, enc)
     loc = locate(sc, query, enc, semantics, label_emb=emb)
-    scores = query_scores(sc, emb, enc.encode([query])[0], semantics)
+    scores = query_scores(sc, emb, query_embedding(enc, query, semantics), semantics)
     np.save(tmp / "scores.npy", scores)
-    info = {"query": query, "centroid": loc.centroid.tolist(), "points": int(len(loc.points)),
-            "objects": [sc.objects[i].label for i in loc.object_ids]}
+    info = {"query": query, "label": loc.label, "margin": loc.to_json()["margin"], "centroid": loc.centroid.tolist(),
+            "points": int(len(loc.points)), "objects": [sc.objects[i].label for i in loc.object_ids]}
     (tmp / "centroid.json").write_text(json.dumps(info, indent=1))
     return info
 
 
-CENTROID = Stage("centroid", "locate centroid", "1", "scene", "query, semantics", {"scene": "scene"}, _centroid_body)
+def _centroid_slice(inputs: dict) -> dict:
+    """The query and the semantics config; with a text encoder read from a folder (semantics=clip), the folder's
+    content digest instead of its path, as the perceive stage does for CLIPSeg."""
+    if not inputs.get("encoder_digest"):
+        return {"query": inputs["query"], "semantics": inputs["semantics"]}
+    return {"query": inputs["query"], "semantics": drop(inputs["semantics"], "model_dir"),
+            "encoder_digest": inputs["encoder_digest"]}
 
 
-def centroid_node(scene: Node, query: str, semantics: SemanticsParams) -> Node:
-    return node(CENTROID, {"query": query, "semantics": semantics}, f"{scene.label} / {query}", scene=scene)
+CENTROID = Stage("centroid", "locate centroid", "1", "scene", "query, semantics (an encoder folder by its content)",
+                 {"scene": "scene"}, _centroid_body, _centroid_slice)
+
+
+def encoder_digest(semantics: SemanticsParams) -> str:
+    """The content digest of the text encoder's folder when it is read from one the user names (semantics=clip);
+    "" for the packaged MiniLM. Checks the folder before any work."""
+    if semantics.encoder != "clip":
+        return ""
+    from singer_core.perception.clipseg import check_weights, folder_digest
+
+    return folder_digest(check_weights(semantics.model_dir or ""))
+
+
+def centroid_node(scene: Node, query: str, semantics: SemanticsParams, encoder_digest: str = "") -> Node:
+    """encoder_digest: from `encoder_digest` (computed once per plan)."""
+    inputs = {"query": query, "semantics": semantics, "encoder_digest": encoder_digest}
+    return node(CENTROID, inputs, f"{scene.label} / {query}", scene=scene)
 
 
 def load_centroid(folder: Path) -> tuple[np.ndarray, np.ndarray]:

@@ -41,3 +41,23 @@ def mlflow_run(name: str, resolved: dict, tags: dict):
     for i in range(0, len(items), 100):  # MLflow caps a batch at 100 params
         mlflow.log_params(dict(items[i:i + 100]))
     return run
+
+
+def log_evaluation(summary: dict, files: dict[str, list[str]], resolved: dict, tags: dict) -> str:
+    """The evaluation report as the MLflow run `evaluate`: one metric per split, controller and outcome or flag
+    (`<split>/<controller>/<metric>`, the rate), the report's files as artifacts. Returns the run id.
+
+    summary: `singer_core.evaluation.summarize(trials)`; files: `write_report`'s groups of written paths."""
+    import mlflow
+
+    with mlflow_run("evaluate", resolved, tags) as run:
+        for split, per in summary.items():
+            for ctrl, m in per.items():
+                for group in ("outcomes", "flags"):
+                    for metric, v in m.get(group, {}).items():
+                        if isinstance(v, dict) and "rate" in v:
+                            mlflow.log_metric(f"{split}/{ctrl}/{metric}", float(v["rate"]))
+        for group in files.values():
+            for f in group:
+                mlflow.log_artifact(f, artifact_path="report")
+        return run.info.run_id
