@@ -111,8 +111,12 @@ def plot(d: np.ndarray, v: np.ndarray, goal_radius: float, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(1, 2, figsize=(11, 4))
-    ax[0].hist2d(d, v, bins=[60, 40], range=[[0, max(8.0, float(np.percentile(d, 99)))], [0, 2.0]], cmap="magma", cmin=1)
-    ax[0].axvline(goal_radius, color="w", ls="--")
+    from matplotlib.colors import LogNorm
+
+    _, _, _, img = ax[0].hist2d(d, v, bins=[60, 40], range=[[0, max(8.0, float(np.percentile(d, 99)))], [0, 2.0]],
+                                cmap="viridis", cmin=1, norm=LogNorm())
+    fig.colorbar(img, ax=ax[0], label="samples")
+    ax[0].axvline(goal_radius, color="k", ls="--")
     ax[0].set(xlabel="distance to the object centroid (m)", ylabel="speed (m/s)", title="expert samples: speed vs distance")
     ax[1].hist(d, bins=60, range=(0, 10), label="all samples")
     ax[1].hist(d[v < 0.3], bins=60, range=(0, 10), label="speed < 0.3 m/s")

@@ -7,3 +7,4 @@ smoothing_s: 0.5      # s, Hann-kernel width that smooths the speed profile (kee
 arc_step: 0.01        # m, arc-length grid for curvature and the speed profile
 rate_margin: 0.5      # reference body rates use at most this fraction of drone.omega_max; the MPC keeps the rest
 clearance_margin: 0.05  # m beyond drone.radius a shaped trajectory keeps from solid Gaussians (re-checked after shaping)
+a_stop: 0.0           # m/s²; gentler deceleration of the final stop (speed <= sqrt(2 a_stop remaining)); 0: brake at a_max (unchanged data)

@@ -50,6 +50,9 @@ class TrajectoryParams:
     rate_margin: fraction of drone.omega_max the reference body rates may use (the MPC keeps the rest)
     clearance_margin: m beyond the drone radius a shaped trajectory must keep from solid Gaussians;
         the spline can cut corners the tree's straight edges avoid, so shaped branches are re-checked
+    a_stop: m/s², the gentler deceleration of the final stop at the goal: speed is capped at
+        sqrt(2 a_stop (remaining arc length)), so the arrival brakes over v_max²/(2 a_stop) metres and the
+        approach shows slow flight at the distances it starts from; 0 (the default) brakes at a_max
     """
 
     v_max: float
@@ -60,6 +63,7 @@ class TrajectoryParams:
     arc_step: float
     rate_margin: float
     clearance_margin: float = 0.05
+    a_stop: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.clearance_margin) and self.clearance_margin >= 0):
@@ -75,6 +79,8 @@ class TrajectoryParams:
             )
         if not 0.0 < self.rate_margin <= 1.0:
             raise ConfigError(f"trajectory.rate_margin must be in (0, 1], got {self.rate_margin}")
+        if not (math.isfinite(self.a_stop) and 0 <= self.a_stop <= self.a_max):
+            raise ConfigError(f"trajectory.a_stop must be in [0, a_max={self.a_max}] m/s² (0: a_max), got {self.a_stop}")
 
 
 @dataclass(frozen=True)
@@ -209,6 +215,8 @@ def _time_law(arc: _ArcSpline, params: TrajectoryParams, h: float, v_start: floa
     s = np.linspace(0.0, arc.length, n + 1)
     kappa = np.linalg.norm(arc.eval(s)[2], axis=1)
     v = _speed_profile(kappa, arc.length / n, params.v_max, params.a_max, v_start)
+    if params.a_stop > 0:  # the gentler final stop; the envelope only lowers speeds, so the bounds still hold
+        v = np.minimum(v, np.sqrt(2.0 * params.a_stop * (arc.length - s)))
     t = np.r_[0.0, np.cumsum(2.0 * np.diff(s) / (v[1:] + v[:-1]))]
     half = max(int(round(0.5 * params.smoothing_s / h)), 1)
     tau = np.arange(-2 * half, int(np.ceil(t[-1] / h)) + 2 * half + 1) * h

@@ -217,3 +217,23 @@ def test_hold_trajectory_hovers_looking_at_the_object(drone: DroneParams) -> Non
     assert abs(wrap(tr.yaw[0] - np.arctan2(CENTROID[1] - 2.0, CENTROID[0] - 1.0))) < 1e-9
     pred = rk4_step(tr.x_ref[:-1], tr.u_ref[:-1], drone.theta, drone.dt, drone.substeps, drone.gravity)
     np.testing.assert_allclose(pred, tr.x_ref[1:], atol=1e-9)
+
+
+def test_a_gentler_final_stop_brakes_over_a_longer_approach(traj: Trajectory, params: TrajectoryParams,
+                                                            drone: DroneParams) -> None:
+    line = np.array([[0.0, 0.0, -1.0], [10.0, 0.0, -1.0]])
+    sharp = shape_trajectory(line, np.array([11.75, 0.0, -1.0]), params, drone)
+    soft = shape_trajectory(line, np.array([11.75, 0.0, -1.0]), dataclasses.replace(params, a_stop=0.5), drone)
+    for tr in (sharp, soft):
+        assert np.linalg.norm(tr.velocity[-1]) < 1e-9 and np.allclose(tr.position[-1], line[-1])
+        assert np.linalg.norm(tr.acceleration, axis=1).max() <= params.a_max * 1.01
+    remaining = 10.0 - soft.arc_length
+    speed = np.linalg.norm(soft.velocity, axis=1)
+    assert np.all(speed <= np.sqrt(2 * 0.5 * remaining) + 0.1)  # the stopping envelope (plus the time smoothing)
+    # braking from cruise starts ~2.3 m before the goal instead of ~0.8 m
+    brake_sharp = 10.0 - sharp.arc_length[np.flatnonzero(np.linalg.norm(sharp.velocity, axis=1) >= 1.4)[-1]]
+    brake_soft = 10.0 - soft.arc_length[np.flatnonzero(speed >= 1.4)[-1]]
+    assert brake_sharp < 1.2 and brake_soft > 1.8
+    assert shape_trajectory(PATH, CENTROID, dataclasses.replace(params, a_stop=0.0), drone).duration == traj.duration
+    with pytest.raises(ConfigError, match="trajectory.a_stop"):
+        dataclasses.replace(params, a_stop=5.0)
