@@ -59,7 +59,9 @@ class StageProgress:
             n = (record.get("summary") or {}).get(_COUNTS.get(stage, ""), 0)
             if n and dt > 0:
                 what += f", {n / dt:,.0f} {_UNITS.get(stage, 'samples')}/s"
-        print(f"[{t:7.1f} s] {stage:<15} {label:<40} {what}", file=sys.stderr, flush=True)
+        # Not print(): the flows' log_prints would route it to Prefect's logger, which the terminal filters to warnings.
+        sys.stderr.write(f"[{t:7.1f} s] {stage:<15} {label:<40} {what}\n")
+        sys.stderr.flush()
 
     def run_inline(self, stage: str, label: str, cached: bool, fn: Callable[[], dict]) -> dict:
         """Run one stage instance in this process, advancing its bar or printing its line."""
