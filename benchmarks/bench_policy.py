@@ -129,7 +129,8 @@ def quick_params(**overrides) -> TrainParams:
 
 def reference_samples_per_s(ds: SingerDataset, params: TrainParams, steps: int, warmup: int,
                             device: str = "cpu") -> dict[str, float]:
-    """The training loop as it was (up to 2026-12): samples/s of `steps` optimiser steps per stage, after `warmup`.
+    """The training loop as it was (up to 2026-12): samples/s of `steps` optimiser steps per stage, after `warmup`
+    ({stage: samples/s, "<stage>_cpu": samples per CPU-second}).
 
     Per batch: `WindowBatches` fancy-indexes the raw arrays and builds the features in NumPy (float64),
     a DataLoader over a shuffled BatchSampler serves it, and the model takes raw inputs (normalising and
@@ -161,7 +162,7 @@ def reference_samples_per_s(ds: SingerDataset, params: TrainParams, steps: int, 
         for i, b in enumerate(DataLoader(batches, sampler=sampler, batch_size=None, pin_memory=dev.type == "cuda")):
             if i == warmup:
                 float(run_loss)  # syncs a GPU
-                t0, n = time.perf_counter(), 0
+                t0, c0, n = time.perf_counter(), time.process_time(), 0
             if i >= warmup + steps:
                 break
             b = {k: v.to(dev, non_blocking=True) for k, v in b.items()}
@@ -178,6 +179,7 @@ def reference_samples_per_s(ds: SingerDataset, params: TrainParams, steps: int, 
             n += len(b["history"])
         float(run_loss)
         out[stage] = n / (time.perf_counter() - t0)
+        out[f"{stage}_cpu"] = n / (time.process_time() - c0)
     return out
 
 
@@ -186,7 +188,8 @@ def training(ds: Path, params: TrainParams, steps: int, repeat: int, root: Path,
     the order; medians. Both warm up first (the first steps build oneDNN primitives): ours reports its second
     epoch of `steps` steps, the reference times `steps` steps after as many untimed ones.
 
-    returns {"ours": {stage: samples/s}, "reference": {...}, "ratio": {...}, "runs": [...], "load": [before, after],
+    returns {"ours": {stage: samples/s, "<stage>_cpu": samples per CPU-second}, "reference": {...}, "ratio": {stage:
+    ours / reference}, "runs": [...], "load": [before, after],
     "batch_size", "threads", "num_train_samples", "steps"}
     """
     load0, runs = os.getloadavg()[0], []
@@ -197,12 +200,14 @@ def training(ds: Path, params: TrainParams, steps: int, repeat: int, root: Path,
             for who in (("ours", "reference") if r % 2 == 0 else ("reference", "ours")):
                 if who == "ours":
                     res = train(opened, two_epochs, root / f"train-{r}", device)
-                    last = {h["stage"]: h["samples_per_s"] for h in res.history}  # each stage's second epoch
-                    runs.append({"who": who, **last, "prepare_s": res.prepare_s})
+                    last = {h["stage"]: h for h in res.history}  # each stage's second epoch
+                    runs.append({"who": who, **{s: h["samples_per_s"] for s, h in last.items()},
+                                 **{f"{s}_cpu": h["samples_per_cpu_s"] for s, h in last.items()}, "prepare_s": res.prepare_s})
                     n_train = res.num_train_samples
                 else:
                     runs.append({"who": who, **reference_samples_per_s(opened, params, steps, steps, device)})
-    med = {who: {s: float(np.median([x[s] for x in runs if x["who"] == who])) for s in STAGES}
+    keys = [*STAGES, *(f"{s}_cpu" for s in STAGES)]
+    med = {who: {k: float(np.median([x[k] for x in runs if x["who"] == who])) for k in keys}
            for who in ("ours", "reference")}
     return {**med, "ratio": {s: med["ours"][s] / med["reference"][s] for s in STAGES}, "runs": runs,
             "load": [round(load0, 2), round(os.getloadavg()[0], 2)], "batch_size": params.batch_size,
@@ -249,8 +254,9 @@ def main() -> None:
                   f"load {r['load'][0]} -> {r['load'][1]} on {os.cpu_count()} cores")
             for stage in STAGES:
                 ours, ref = r["ours"][stage], r["reference"][stage]
+                cpu = f"{r['ours'][stage + '_cpu']:.0f} / {r['reference'][stage + '_cpu']:.0f}"
                 print(f"  {stage:8s} ours {ours:8.0f} samples/s   reference {ref:7.0f} samples/s   ratio {ours / ref:5.2f}x"
-                      f"   (target >= 2,000: {'met' if ours >= 2000 else 'MISSED'})")
+                      f"   (target >= 2,000: {'met' if ours >= 2000 else 'MISSED'})   per CPU-second ours / ref {cpu}")
 
 
 if __name__ == "__main__":

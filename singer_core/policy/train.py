@@ -102,7 +102,9 @@ class TrainResult:
 
     best_val_loss: lowest validation loss (normalised MSE; the training loss when val_fraction is 0;
         inf for a stage run with 0 epochs); checkpoints: stage -> path of its best checkpoint;
-    history: one dict per epoch {stage, epoch, train_loss, samples_per_s, val_loss, val_rmse_<dim>};
+    history: one dict per epoch {stage, epoch, train_loss, samples_per_s, samples_per_cpu_s, val_loss,
+        val_rmse_<dim>}; samples_per_cpu_s divides by the process's CPU time (all threads) instead of the wall
+        clock: with one thread on a shared machine it stays near an idle machine's samples_per_s;
     samples_per_s: training throughput (optimiser steps only, no validation); config: SVNetConfig dict;
     split_digest: identifies the train/val split (stage 2 refuses a stage-1 checkpoint of another split)
     prepare_s: seconds spent once reading the dataset into item tensors (not in samples_per_s)
@@ -310,7 +312,7 @@ def _train(
             model.train()
             for m in frozen:
                 m.eval()
-            t0, run_loss, run_n = time.perf_counter(), torch.zeros((), device=dev), 0
+            t0, c0, run_loss, run_n = time.perf_counter(), time.process_time(), torch.zeros((), device=dev), 0
             batches = epoch_batches(train_idx, params.batch_size, gen, dev, on_host=tables.pinned)
             for i, idx in enumerate(batches):
                 if params.max_batches_per_epoch is not None and i >= params.max_batches_per_epoch:
@@ -323,9 +325,10 @@ def _train(
                 run_loss += loss.detach() * len(idx)  # stays on the device: no sync per step
                 run_n += len(idx)
             epoch_loss = float(run_loss) / max(run_n, 1)  # syncs a GPU before the clock is read
-            dt = time.perf_counter() - t0
+            dt, cpu = time.perf_counter() - t0, time.process_time() - c0
             seen, busy = seen + run_n, busy + dt
-            metrics = {"train_loss": epoch_loss, "samples_per_s": run_n / max(dt, 1e-9)}
+            metrics = {"train_loss": epoch_loss, "samples_per_s": run_n / max(dt, 1e-9),
+                       "samples_per_cpu_s": run_n / max(cpu, 1e-9)}
             val = evaluate(model, stage, tables, val_idx, max(256, params.batch_size), params.channels_last) \
                 if len(val_idx) else {}
             metrics.update({f"val_{k}": v for k, v in val.items()})
