@@ -4,7 +4,10 @@
     python -m benchmarks.gpu_render_parity --scenes conf/scene/office.yaml conf/scene/park.yaml --out parity.json
 
 Scenes: random rooms (SH degree 0 and 3) plus any shipped scene configs named with --scenes (built with
-singer_core.scene.build_scene). For each: PSNR of gsplat against the torch backend for rgb, alpha,
+singer_core.scene.build_scene). Both backends render a whole timed batch per internal call (max_batch raised
+from the yaml's CPU value). `benchmarks.gpu_suite render` is the fuller version (100k Gaussians, the factory's
+render path against raw gsplat, the shipped scenes' semantic field) that runs on a bare device machine.
+For each: PSNR of gsplat against the torch backend for rgb, alpha,
 depth (peak = the scene's max rendered depth) and two random splatted channels, then ms/frame and
 frames/s of both backends at each batch size (median of --repeats passes). Writes all figures as JSON.
 """
@@ -35,9 +38,11 @@ def parity(scene, camera, params: RenderParams, n_poses: int, batches: list[int]
     poses = torch.as_tensor(camera.world_from_camera(pos, quat), dtype=torch.float32, device="cuda")
     gen = torch.Generator(device="cuda").manual_seed(seed)
     ch = torch.rand(scene.num_gaussians, 2, device="cuda", generator=gen)
+    # max_batch: the yaml's 4 suits the CPU; on CUDA each backend takes a whole batch per internal call
+    big = max(n_poses, *batches)
     renderers = {
-        "torch": make_renderer(scene, camera, replace(params, backend="torch"), "cuda"),
-        "gsplat": make_renderer(scene, camera, replace(params, backend="gsplat", tile_size=16), "cuda"),
+        "torch": make_renderer(scene, camera, replace(params, backend="torch", max_batch=big), "cuda"),
+        "gsplat": make_renderer(scene, camera, replace(params, backend="gsplat", tile_size=16, max_batch=big), "cuda"),
     }
     g = renderers["gsplat"].render(poses[:n_poses], ch)
     t = renderers["torch"].render(poses[:n_poses], ch)
