@@ -85,7 +85,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--artifacts", type=Path, default=None, help="stage cache with the training trees")
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--splits", default="easy")
-    ap.add_argument("--every", type=int, default=4, help="label every n-th visited state")
+    ap.add_argument("--every", type=int, default=4, help="label every n-th visited state (0: no labels)")
+    ap.add_argument("--controllers", default="expert,policy,baseline", help="which controllers fly (policy always)")
     ap.add_argument("--out", type=Path, default=Path("/tmp/flight_policy_vs_expert"))
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args(argv)
@@ -116,6 +117,8 @@ def main(argv: list[str] | None = None) -> int:
     recorder = Recorder(PolicyController(PolicyRuntime(session, cfg.runtime)))
     controllers = {"expert": ExpertController(expert, trees, cfg.sim.collision_min_opacity), "policy": recorder,
                    "baseline": BaselineController(cfg.baseline, cfg.drone, cfg.camera)}
+    keep = set(args.controllers.split(",")) | {"policy"}
+    controllers = {k: v for k, v in controllers.items() if k in keep}
     setup = FlightSetup(cfg.drone, cfg.camera, cfg.render, cfg.sim, cfg.perception, cfg.randomization, cfg.device)
     params = dataclasses.replace(cfg.eval, trials_per_split=args.trials, video_trials=0)
     trials = []
@@ -137,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     maps: dict[int, ExpertMap] = {}
     rows = []
     t2 = time.perf_counter()
-    for f in recorder.flights:
+    for f in recorder.flights if args.every > 0 else []:
         task = f["task"]
         if id(task) not in maps:
             maps[id(task)] = ExpertMap.build(trees[(task.scene.name, task.query)],
