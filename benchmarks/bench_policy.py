@@ -145,6 +145,7 @@ def reference_samples_per_s(ds: SingerDataset, params: TrainParams, steps: int, 
     model.set_normalization(compute_normalization(ItemTensors.build(ds, params.history_steps, 1, train_idx, items,
                                                                     images=False), train_idx))
     model.to(dev)
+    warmup = min(warmup, len(train_idx) // params.batch_size // 2)  # an epoch of big batches may be short
     out = {}
     for stage in STAGES:
         trained = [model.history, model.theta_head] if stage == "history" else [model.vision, model.command]
