@@ -150,3 +150,19 @@ def test_relabelling_at_the_goal_holds_and_a_drone_flying_past_is_told_to_brake(
     np.testing.assert_allclose(out.actions[0], [drone.hover_thrust, 0.0, 0.0, 0.0], atol=1e-3)
     # braking along +x means pitching up: a positive pitch rate (body y, FRD) on a drone level at the start
     assert out.actions[1, 2] > 0.5
+
+
+def test_a_fast_drone_beside_a_branch_joins_it_from_its_lead_point(expert, drone):
+    """Flying at 1.4 m/s across a branch 0.3 m away: joined straight, the reference would have to start from
+    rest (the branch lies behind the direction of flight); through the lead point it keeps most of the speed,
+    and the label brakes less violently."""
+    path = np.stack([np.zeros(8), np.arange(8) * 0.75, np.full(8, -1.5)], axis=1)
+    emap = ExpertMap.build(chain(path, np.array([0.0, 7.0, -1.5])), np.array([[50.0, 50.0, 50.0]]))
+    x = hover_state(np.array([0.3, 1.0, -1.5]), float(np.arctan2(6.0, -0.3)))  # facing the object
+    x[3] = 1.4
+    direct = TreeExpert(dataclasses.replace(expert.params, lead_speed_ratio=0.0), expert.mpc, expert.trajectory)
+    led_ref, led_fell = expert.reference(emap, x)
+    flat_ref, _ = direct.reference(emap, x)
+    assert not led_fell and np.linalg.norm(led_ref.velocity[0]) > 0.5 * 1.4 > np.linalg.norm(flat_ref.velocity[0])
+    led_u, flat_u = expert.relabel(emap, x[None], drone.theta).actions[0], direct.relabel(emap, x[None], drone.theta).actions[0]
+    assert led_u[0] > flat_u[0] and np.abs(led_u[1:3]).max() < np.abs(flat_u[1:3]).max()
