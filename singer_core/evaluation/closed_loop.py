@@ -12,8 +12,8 @@ flight); in between, the controllers get ``semantic=None`` and keep the latest f
 with the task (``reset(batch, task)``) and also gets `PRIVILEGED_KEYS`: the true state, θ, the
 centroid and which flights are still running; one that also sets ``perceives = False`` is flown without
 rendering (semantic None, black images) except for the trials kept for the video. Policy and baseline
-see exactly what they saw before. A trial ends at a collision, leaving the bounds, the timeout, or after hovering near-still for
-``still_time_s``. Every controller flies the same starts and θ (paired comparison).
+see exactly what they saw before. A trial ends at a collision, leaving the bounds, the timeout, or after
+hovering near-still for ``still_time_s``. Every controller flies the same starts and θ (paired comparison).
 
 Outcomes partition the trials, in priority order (`OUTCOMES`):
     collision    collided with a solid Gaussian or left the navigable bounds
