@@ -146,6 +146,10 @@ def _launch(name: str, overrides: list[str] | None, show) -> None:
     kwargs = {"overrides": list(overrides or []), "show_progress": sys.stderr.isatty(), "log_lines": not sys.stderr.isatty()}
     if cfg.runner.kind == "inline" or all_done(cfg, nodes_of(name)):
         flow, kwargs["inline"] = flow.fn, True
+    else:
+        from flows.env import temporary_prefect_server
+
+        temporary_prefect_server(cfg.paths.artifacts)  # none left behind if this process is killed (flows/env.py)
     show(flow(**kwargs))
 
 
@@ -257,18 +261,24 @@ Multirun = Annotated[bool, typer.Option("-m", "--multirun", help="Sweep comma-se
 @cli_errors
 def train(overrides: Overrides = None, multirun: Multirun = False) -> None:
     """Train SV-Net (history encoder, then command policy) and export it to ONNX; tracked in MLflow."""
-    for ov in (_expand_sweeps(overrides) if multirun else [list(overrides or [])]):
-        _launch("train", ov, lambda summary: _print_learn(summary["learn"]))
+    from flows.env import sweep
+
+    with sweep(overrides, multirun):  # one MLflow sweep run over the members' runs
+        for ov in (_expand_sweeps(overrides) if multirun else [list(overrides or [])]):
+            _launch("train", ov, lambda summary: _print_learn(summary["learn"]))
 
 
 @app.command()
 @cli_errors
 def run(overrides: Overrides = None, multirun: Multirun = False) -> None:
     """The whole pipeline (default preset `quick`): generate, train, export, evaluate, report."""
-    for ov in (_expand_sweeps(overrides) if multirun else [list(overrides or [])]):
-        if multirun:
-            typer.echo(f"== run with {' '.join(ov) or '(defaults)'}")
-        _launch("pipeline", ov, _print_pipeline)
+    from flows.env import sweep
+
+    with sweep(overrides, multirun):  # one MLflow sweep run over the members' runs
+        for ov in (_expand_sweeps(overrides) if multirun else [list(overrides or [])]):
+            if multirun:
+                typer.echo(f"== run with {' '.join(ov) or '(defaults)'}")
+            _launch("pipeline", ov, _print_pipeline)
 
 
 @app.command()
@@ -281,6 +291,27 @@ def verify(
     from flows.verify import verify_command
 
     typer.echo(verify_command(args, as_json))
+
+
+@app.command()
+@cli_errors
+def gc(
+    overrides: Overrides = None,
+    keep: Annotated[list[str] | None, typer.Option("--keep", help="Another config whose stages stay: its overrides as one "
+                                                   "quoted string (repeatable).")] = None,
+    dry_run: Annotated[bool, typer.Option("--dry-run", help="Only list what would go.")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+) -> None:
+    """Remove stage outputs that neither this config, the --keep configs nor any MLflow run refers to."""
+    import shlex
+
+    cfg = _prepare(overrides)
+    from flows.gc import as_json as gc_json
+    from flows.gc import collect, format_report
+
+    keep_configs = [[*shlex.split(k), f"paths.artifacts={cfg.paths.artifacts}"] for k in (keep or [])]
+    report = collect(list(overrides or []), keep_configs, dry_run)
+    typer.echo(gc_json(report) if as_json else format_report(report))
 
 
 @app.command()
@@ -328,7 +359,8 @@ def serve(overrides: Overrides = None) -> None:
 @app.command()
 @cli_errors
 def bench(
-    suites: Annotated[list[str] | None, typer.Argument(help="render mpc planner perception policy factory semantics (default: all)")] = None,
+    suites: Annotated[list[str] | None, typer.Argument(
+        help="render mpc planner perception policy factory semantics (default: all)")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the results as one JSON list.")] = False,
     full: Annotated[bool, typer.Option("--full", help="The larger sizes (tens of minutes on 2 cores).")] = False,
 ) -> None:
