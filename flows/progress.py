@@ -20,7 +20,8 @@ _UNITS = {"rollouts": "rollouts", "perceive": "frames", "train_history": "sample
 
 
 class StageProgress:
-    """bars: rich progress bars (a terminal); lines: one line per finished stage instance on stderr (a log)."""
+    """bars: rich progress bars (a terminal); lines: one line per finished stage instance on stdout (a log; stderr keeps
+    only errors, one line each)."""
 
     def __init__(self, enabled: bool, lines: bool = False) -> None:
         self.enabled = enabled
@@ -58,10 +59,12 @@ class StageProgress:
             what = f"computed in {dt:.1f} s"
             n = (record.get("summary") or {}).get(_COUNTS.get(stage, ""), 0)
             if n and dt > 0:
-                what += f", {n / dt:,.0f} {_UNITS.get(stage, 'samples')}/s"
+                rate = n / dt
+                what += f", {rate:,.0f}" if rate >= 100 else f", {rate:.2g}"
+                what += f" {_UNITS.get(stage, 'samples')}/s"
         # Not print(): the flows' log_prints would route it to Prefect's logger, which the terminal filters to warnings.
-        sys.stderr.write(f"[{t:7.1f} s] {stage:<15} {label:<40} {what}\n")
-        sys.stderr.flush()
+        sys.stdout.write(f"[{t:7.1f} s] {stage:<15} {label:<40} {what}\n")
+        sys.stdout.flush()
 
     def run_inline(self, stage: str, label: str, cached: bool, fn: Callable[[], dict]) -> dict:
         """Run one stage instance in this process, advancing its bar or printing its line."""
