@@ -1,4 +1,6 @@
-"""`singer ui`: the Prefect server and the MLflow UI on loopback, for this artifacts root."""
+"""`singer ui`: the Prefect server and the MLflow UI on loopback, for this artifacts root; and the body of the
+temporary Prefect server a `singer` command starts for itself (`python -m flows.servers PARENT_PID PORT`).
+"""
 
 from __future__ import annotations
 
@@ -7,6 +9,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 import urllib.request
 from pathlib import Path
@@ -87,3 +90,46 @@ def serve_forever(artifacts: str | os.PathLike, info: dict) -> None:
     finally:
         stop(info)
         (Path(artifacts).resolve() / SERVER_FILE).unlink(missing_ok=True)
+
+
+# --- the temporary server's process ------------------------------------------------------------------
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def die_with(parent: int, grace_s: float = 10.0) -> None:
+    """Make this process end when `parent` does, however it ends (kill -9 included).
+
+    On Linux the kernel sends SIGTERM the moment the parent dies (prctl PR_SET_PDEATHSIG); everywhere a daemon
+    thread also watches for the re-parenting (the parent's pid is no longer ours) and sends the same SIGTERM.
+    Either way, whatever still runs `grace_s` later (a graceful shutdown that hangs) is ended with os._exit.
+    """
+    if sys.platform == "linux":
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0) != 0:
+            raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
+
+    def watch() -> None:
+        while os.getppid() == parent:  # checked after prctl: a parent that died before it is seen here
+            time.sleep(0.5)
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(grace_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
+
+
+def _temporary_prefect_server(parent: int, port: int) -> None:
+    """The Prefect API (no UI, ephemeral services: what Prefect's own temporary server runs) on loopback:port,
+    for as long as `parent` lives."""
+    die_with(parent)
+    import uvicorn
+
+    os.environ.update({"PREFECT_UI_ENABLED": "false", "PREFECT__SERVER_EPHEMERAL": "1", "PREFECT__SERVER_FINAL": "1"})
+    uvicorn.run("prefect.server.api.server:create_app", factory=True, host="127.0.0.1", port=port, log_level="error",
+                lifespan="on", timeout_graceful_shutdown=5)
+
+
+if __name__ == "__main__":
+    _temporary_prefect_server(int(sys.argv[1]), int(sys.argv[2]))

@@ -1,5 +1,5 @@
 """Training stages: history encoder -> command policy -> ONNX export, each tracked as an MLflow run in the
-project's store (only when it actually computes)."""
+project's store (only when it actually computes), nested under the pipeline's run, with the dataset as its input."""
 
 from __future__ import annotations
 
@@ -7,21 +7,22 @@ import dataclasses
 import json
 from pathlib import Path
 
-from singer_core.data import DatasetError, verify_dataset
+from singer_core.data import DatasetError, VerifyReport, verify_dataset
 from singer_core.policy.train import TrainParams
 from tasks.faults import fault_point
 from tasks.stage import Node, Stage, StageContext, node
-from tasks.tracking import mlflow_run
+from tasks.tracking import log_dataset, mlflow_run
 
 
-def _verified(ctx: StageContext, n: Node) -> Path:
-    """The dataset's path, after checking it: never train on a dataset that lost or changed bytes since it was written."""
+def _verified(ctx: StageContext, n: Node) -> VerifyReport:
+    """The dataset's verification (its path and content digest), after checking it: never train on a dataset that
+    lost or changed bytes since it was written."""
     folder = ctx.input(n, "dataset")
     report = verify_dataset(folder / "dataset.zarr")
     if not report.ok:
         raise DatasetError(f"refusing to train: {report.line()}; run `singer verify` for the full list, delete "
                            f"{folder} and rerun `singer generate` to rebuild it")
-    return folder / "dataset.zarr"
+    return report
 
 
 def _train_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
@@ -30,9 +31,10 @@ def _train_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
     from singer_core.policy.train import train as fit
 
     stage, train = n.name, n.inputs["train"]
-    ds_path = _verified(ctx, n)
+    report = _verified(ctx, n)
+    ds_path = report.path
     with mlflow_run(stage, ctx.resolved, {"stage": stage, "key": n.key, "dataset_key": n.upstream["dataset"]}) as run:
-        mlflow.log_param("dataset_digest", n.upstream["dataset"])
+        log_dataset(ds_path, report.content_digest, n.upstream["dataset"])  # lineage: the Dataset column
 
         def on_epoch(st: str, epoch: int, metrics: dict) -> None:
             mlflow.log_metrics({f"{st}/{k}": float(v) for k, v in metrics.items()
