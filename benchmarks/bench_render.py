@@ -107,9 +107,10 @@ def load_scene(spec: str | None, n_gaussians: int, sh_degree: int, seed: int) ->
     """The random room, or a shipped scene built from conf/scene/<name>.yaml."""
     if spec is None:
         return room_scene(n_gaussians, sh_degree, seed)
-    from singer_core.scene import build_scene, load_scene_spec
+    from flows.config import load_scene_spec
+    from singer_core.scene import build_scene
 
-    return build_scene(load_scene_spec(spec))
+    return build_scene(load_scene_spec(Path(spec).stem))  # conf/scene/<name>.yaml or <name>
 
 
 def load_camera(path: Path) -> CameraParams:

@@ -47,10 +47,10 @@ def prepare_targets(cfg, wanted: list[str], artifacts: Path | None, splits=None)
     splits (of `splits`, default cfg.eval.splits): scenes built from conf/scene, queries located as the
     evaluation does, trees from the stage cache when one was grown from the same centroid (training
     queries), else grown here with cfg.planner."""
+    from flows.config import load_scene_spec
     from singer_core.evaluation import prepare_task, split_seed
     from singer_core.planning import RRTStar
     from singer_core.scene import build_scene
-    from singer_core.scene.spec import load_scene_spec
     from singer_core.semantics import make_encoder
 
     encoder = make_encoder(cfg.semantics, "cpu")
@@ -61,7 +61,7 @@ def prepare_targets(cfg, wanted: list[str], artifacts: Path | None, splits=None)
         tasks[split.name] = []
         for t in split.targets:
             if t.scene not in scenes:
-                scenes[t.scene] = build_scene(load_scene_spec(ROOT / "conf" / "scene" / f"{t.scene}.yaml"))
+                scenes[t.scene] = build_scene(load_scene_spec(t.scene))
             task = prepare_task(scenes[t.scene], t.query, encoder, cfg.semantics)
             tasks[split.name].append(task)
             if (t.scene, t.query) in trees:

@@ -31,7 +31,8 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     from omegaconf import OmegaConf
 
-    from singer_core.scene import build_scene, load_scene_spec
+    from flows.config import load_scene_spec
+    from singer_core.scene import build_scene
     from singer_core.semantics import SemanticsParams, label_embeddings, make_encoder, query_scores
 
     semantics = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(SemanticsParams),
@@ -40,7 +41,7 @@ def main(argv: list[str] | None = None) -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     manifest = {}
     for name in args.scenes:
-        scene = build_scene(load_scene_spec(CONF / "scene" / f"{name}.yaml"))
+        scene = build_scene(load_scene_spec(name))
         query = SCENES.get(name, scene.objects[-1].label)
         scores = query_scores(scene, label_embeddings(scene, enc), enc.encode([query])[0], semantics)
         scene.save(args.out / f"{name}.npz")

@@ -11,6 +11,7 @@ defaults:
   - planner: rrt_star
   - trajectory: default
   - expert: mpc
+  - expert@tree_expert: tree_expert   # the privileged MPC along the tree from any state (evaluation's expert, DAgger)
   - randomization: default
   - dataset: default
   - train: default

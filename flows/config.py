@@ -20,18 +20,19 @@ from omegaconf.errors import OmegaConfBaseException
 
 from singer_core.control.baseline import BaselineParams
 from singer_core.control.mpc import MPCParams
+from singer_core.control.tree_expert import TreeExpertParams
 from singer_core.data.schema import DatasetParams
 from singer_core.dynamics import DroneParams
 from singer_core.errors import ConfigError
 from singer_core.evaluation.closed_loop import EvalParams
-from singer_core.perception.semantic_field import PerceptionParams
+from singer_core.perception.params import PerceptionParams
 from singer_core.planning.rrt_star import RRTStarParams
 from singer_core.planning.trajectory import TrajectoryParams
 from singer_core.policy.runtime import RuntimeParams
 from singer_core.policy.train import TrainParams
 from singer_core.render.camera import CameraParams
 from singer_core.render.params import RenderParams
-from singer_core.scene.spec import SceneSpec
+from singer_core.scene.spec import SceneParams
 from singer_core.semantics.field import SemanticsParams
 from singer_core.sim.rollouts import RandomizationParams
 from singer_core.sim.simulator import SimParams
@@ -40,14 +41,14 @@ CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
 
 
 @dataclass
-class PathsConfig:
+class PathsParams:
     """Where outputs go. Relative paths resolve against the working directory."""
 
     artifacts: str = MISSING
 
 
 @dataclass
-class TargetConfig:
+class TargetParams:
     """One (scene, query) pair the factory builds a tree and demonstrations for.
     scene: a file name in conf/scene/ (without .yaml); query: the language query."""
 
@@ -56,14 +57,14 @@ class TargetConfig:
 
 
 @dataclass
-class QueriesConfig:
+class QueriesParams:
     """The training targets (config group `queries`)."""
 
-    targets: list[TargetConfig] = MISSING
+    targets: list[TargetParams] = MISSING
 
 
 @dataclass
-class TrackingConfig:
+class TrackingParams:
     """MLflow (config group `tracking`): uri "" = sqlite:///<paths.artifacts>/mlflow.db; experiment name."""
 
     uri: str = MISSING
@@ -71,7 +72,7 @@ class TrackingConfig:
 
 
 @dataclass
-class RunnerConfig:
+class RunnerParams:
     """How stages run (config group `runner`).
 
     kind: inline (this process, no Prefect) | local (Prefect's thread pool in this process) | dask (prefect-dask)
@@ -104,7 +105,7 @@ class RunnerConfig:
 @dataclass
 class SingerConfig:
     drone: DroneParams = MISSING
-    scene: SceneSpec = MISSING
+    scene: SceneParams = MISSING
     camera: CameraParams = MISSING
     render: RenderParams = MISSING
     semantics: SemanticsParams = MISSING
@@ -113,16 +114,17 @@ class SingerConfig:
     planner: RRTStarParams = MISSING
     trajectory: TrajectoryParams = MISSING
     expert: MPCParams = MISSING
+    tree_expert: TreeExpertParams = MISSING
     randomization: RandomizationParams = MISSING
     dataset: DatasetParams = MISSING
     train: TrainParams = MISSING
     runtime: RuntimeParams = MISSING
     eval: EvalParams = MISSING
     baseline: BaselineParams = MISSING
-    queries: QueriesConfig = MISSING
-    runner: RunnerConfig = MISSING
-    tracking: TrackingConfig = MISSING
-    paths: PathsConfig = MISSING
+    queries: QueriesParams = MISSING
+    runner: RunnerParams = MISSING
+    tracking: TrackingParams = MISSING
+    paths: PathsParams = MISSING
     query: str = MISSING
     # A body pose for `singer render`: [x, y, z, yaw_deg] (world metres, z down; degrees), or empty
     # for a pose chosen automatically to look at the query from free space.
@@ -204,11 +206,11 @@ def scene_names() -> list[str]:
     return sorted(p.stem for p in (CONF_DIR / "scene").glob("*.yaml"))
 
 
-def load_scene_spec(name: str) -> SceneSpec:
+def load_scene_spec(name: str) -> SceneParams:
     """One scene's spec from conf/scene/NAME.yaml, validated against the schema.
 
     Cached per file version (path, mtime, size): stage keys read the specs of every scene they touch, and a
-    structured merge costs ~0.1 s. SceneSpec is frozen, so sharing one object is safe.
+    structured merge costs ~0.1 s. SceneParams is frozen, so sharing one object is safe.
     """
     path = CONF_DIR / "scene" / f"{name}.yaml"
     if not path.is_file():
@@ -218,9 +220,9 @@ def load_scene_spec(name: str) -> SceneSpec:
 
 
 @functools.lru_cache(maxsize=64)
-def _scene_spec(path: str, _mtime_ns: int, _size: int) -> SceneSpec:
+def _scene_spec(path: str, _mtime_ns: int, _size: int) -> SceneParams:
     try:
-        node = OmegaConf.merge(OmegaConf.structured(SceneSpec), OmegaConf.load(path))
+        node = OmegaConf.merge(OmegaConf.structured(SceneParams), OmegaConf.load(path))
         return OmegaConf.to_object(node)  # type: ignore[return-value]
     except OmegaConfBaseException as e:
         raise ConfigError(f"{path}: {_one_line(e)}") from e

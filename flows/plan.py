@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 from flows.config import SingerConfig, load_scene_spec
 from singer_core.errors import ConfigError, SingerError
-from singer_core.scene.spec import SceneSpec
+from singer_core.scene.spec import SceneParams
 from tasks import dataset as D
 from tasks import evaluation as E
 from tasks import perception as P
@@ -42,7 +42,7 @@ class TargetPlan:
 @dataclass
 class Plan:
     cfg: SingerConfig
-    specs: dict[str, SceneSpec]  # training scenes by name
+    specs: dict[str, SceneParams]  # training scenes by name
     targets: list[TargetPlan]
     dataset: Node
 
@@ -70,14 +70,41 @@ class Plan:
         if not cfg.eval.splits:
             raise SingerError("eval.splits is empty; define at least one split in conf/eval/")
         scenes = {t.scene: load_scene_spec(t.scene) for s in cfg.eval.splits for t in s.targets}
-        splits = [E.split_node(self.onnx, s, {t.scene: scenes[t.scene] for t in s.targets}, cfg.eval, cfg.baseline,
+        splits = [E.split_node(self.onnx, s, {t.scene: scenes[t.scene] for t in s.targets},
+                               [self.tree_chain(scenes[t.scene], t.scene, t.query) for t in s.targets], cfg.eval,
+                               cfg.baseline,
                                cfg.semantics, cfg.drone, cfg.camera, cfg.render, cfg.sim, cfg.perception,
-                               cfg.randomization, cfg.runtime) for s in cfg.eval.splits]
+                               cfg.randomization, cfg.runtime, cfg.expert, cfg.tree_expert, cfg.trajectory)
+                  for s in cfg.eval.splits]
         return [*splits, E.report_node(splits, self.onnx, scenes, cfg.sim.goal_radius, cfg.drone.control_hz)]
 
+    def tree_chain(self, spec: SceneParams, scene: str, query: str) -> list[Node]:
+        """[scene, centroid, tree] of (scene, query) exactly as generation plans them (a training target's are the
+        same nodes), for evaluation targets too: the expert rung flies the tree."""
+        cfg = self.cfg
+        sc = S.scene_node(spec)
+        centroid = S.centroid_node(sc, query, cfg.semantics, S.encoder_digest(cfg.semantics))
+        return [sc, centroid, PL.tree_node(sc, centroid, cfg.planner, cfg.sim.collision_min_opacity, cfg.seed,
+                                           f"{scene}|{query}")]
+
+    @functools.cached_property
+    def evaluation_upstream(self) -> list[Node]:
+        """What the evaluation splits read besides the policy: the expert rung's trees (with their scenes and
+        centroids) of the evaluation targets; none without the expert rung."""
+        ups = {k for n in self.evaluation[:-1] for role, k in n.upstream.items() if role.startswith("tree:")}
+        chains = [m for s in self.cfg.eval.splits for t in s.targets
+                  for m in self.tree_chain(load_scene_spec(t.scene), t.scene, t.query)]
+        trees = {n.key for n in chains if n.name == "tree" and n.key in ups}
+        wanted = {k for n in chains if n.key in trees for k in (n.key, *n.upstream.values())}
+        return _unique([n for n in chains if n.key in wanted])
+
+    def evaluation_nodes(self) -> list[Node]:
+        """What the evaluate flow runs: the evaluation targets' trees (the expert rung's), every split, the report."""
+        return [*self.evaluation_upstream, *self.evaluation]
+
     def nodes(self) -> list[Node]:
-        """The whole DAG, upstream first."""
-        return [*self.generation(), *self.learning, *self.evaluation]
+        """The whole DAG, upstream first, without duplicates."""
+        return _unique([*self.generation(), *self.learning, *self.evaluation_nodes()])
 
 
 def _unique(nodes: list[Node]) -> list[Node]:

@@ -30,7 +30,7 @@ def dask_task_runner(cfg: SingerConfig) -> TaskRunner:
     from prefect_dask import DaskTaskRunner
 
     r = cfg.runner
-    if r.address:  # validated at start-up (RunnerConfig)
+    if r.address:  # validated at start-up (RunnerParams)
         return DaskTaskRunner(address=r.address)
     # Processes, not threads: CasADi graph construction is not thread-safe (tasks/rollouts.py serialises it
     # per process), and CPU splatting wants one torch thread per core.

@@ -8,6 +8,7 @@ changed config keys are named, or the upstream stage whose key changed, or "neve
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 from flows.config import SingerConfig
@@ -70,7 +71,7 @@ def stage_status(cfg: SingerConfig) -> list[dict]:
             rows.append({"stage": n.name, "label": n.label, "key": n.key, "state": "fresh", "why": "cached"})
             continue
         stale.add(n.key)
-        stale_up = [role.rstrip("0123456789") for role, k in n.upstream.items() if k in stale]
+        stale_up = [re.sub(r":?\d+$", "", role) for role, k in n.upstream.items() if k in stale]
         recs = records.setdefault(n.name, _records(store, n.name))
         why = explain(to_jsonable(n.config), n.upstream, recs, stale_up)
         rows.append({"stage": n.name, "label": n.label, "key": n.key, "state": "stale", "why": why})

@@ -11,68 +11,117 @@ from __future__ import annotations
 from pathlib import Path
 
 from singer_core.control.baseline import BaselineParams
+from singer_core.control.mpc import MPCParams
+from singer_core.control.tree_expert import TreeExpertParams
 from singer_core.dynamics import DroneParams
 from singer_core.evaluation.closed_loop import EvalParams, EvalSplit
-from singer_core.perception.semantic_field import PerceptionParams
+from singer_core.perception.params import PerceptionParams
+from singer_core.planning.trajectory import TrajectoryParams
 from singer_core.policy.runtime import RuntimeParams
 from singer_core.render.camera import CameraParams
 from singer_core.render.params import RenderParams
-from singer_core.scene.spec import SceneSpec
+from singer_core.scene.spec import SceneParams
 from singer_core.semantics import SemanticsParams
 from singer_core.sim import SimParams
 from singer_core.sim.rollouts import RandomizationParams
 from tasks.scene import get_scene, text_encoder
-from tasks.stage import Node, Stage, StageContext, drop, node
+from tasks.stage import Node, Stage, StageContext, drop, node, run_stage
 
 
 # --- one split -----------------------------------------------------------------------------------
 def _split_slice(inputs: dict) -> dict:
-    return {**inputs, "eval": drop(inputs["eval"], "splits")}  # the other splits are not this one's business
+    out = {**inputs, "eval": drop(inputs["eval"], "splits")}  # the other splits are not this one's business
+    out.pop("tree_chains", None)  # upstream nodes: their keys are the node's upstream already
+    if "expert" in out:
+        out["expert"] = drop(inputs["expert"], "codegen", "codegen_flags", "compiler", "cache_dir")  # how, not what
+    return out
+
+
+def _expert(ctx: StageContext, n: Node):
+    """The evaluation's expert rung: the privileged tree expert over each target's RRT* tree (the tree stage's output:
+    for a training target the very tree its demonstrations came from)."""
+    from singer_core.control import MPCExpert, TreeExpert
+    from singer_core.evaluation import ExpertController
+    from singer_core.planning import Tree
+
+    inp = n.inputs
+    for chain in inp["tree_chains"]:  # normally run before (they are in the plan); `singer evaluate` alone builds them
+        for m in chain:
+            run_stage(m, ctx)
+    trees = {(inp["scenes"][t.scene].name, t.query): Tree.load(ctx.input(n, tree_role(i)) / "tree.npz")
+             for i, t in enumerate(inp["split"].targets)}
+    expert = TreeExpert(inp["tree_expert"], MPCExpert(inp["expert"], inp["drone"]), inp["trajectory"])
+    return ExpertController(expert, trees, inp["sim"].collision_min_opacity)
 
 
 def _split_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
-    """Fly one split's trials with the policy and the baseline; trials.json / trials.npz in the stage folder."""
+    """Fly one split's trials with every controller of eval.controllers on the same starts and θ; trials.json /
+    trials.npz in the stage folder. The expert flies apart, holding the CasADi lock (its MPC is not thread-safe)."""
     from singer_core.control.baseline import BaselineController
     from singer_core.evaluation import FlightSetup, PolicyController, evaluate, prepare_task, save_trials, summarize
     from singer_core.policy.export import onnx_session
     from singer_core.policy.runtime import PolicyRuntime
     from singer_core.threads import torch_threads
+    from tasks.rollouts import CASADI_LOCK
 
     inp = n.inputs
     split: EvalSplit = inp["split"]
+    wanted = inp["eval"].controllers
     encoder = text_encoder(inp["semantics"])
     scenes, tasks = {}, []
     for t in split.targets:
         if t.scene not in scenes:
             scenes[t.scene] = get_scene(inp["scenes"][t.scene], ctx)
         tasks.append(prepare_task(scenes[t.scene], t.query, encoder, inp["semantics"]))
-    session = onnx_session(ctx.input(n, "onnx") / "policy.onnx")
-    controllers = {"policy": PolicyController(PolicyRuntime(session, inp["runtime"])),
-                   "baseline": BaselineController(inp["baseline"], inp["drone"], inp["camera"])}
+    controllers = {}
+    if "policy" in wanted:
+        controllers["policy"] = PolicyController(PolicyRuntime(onnx_session(ctx.input(n, "onnx") / "policy.onnx"),
+                                                               inp["runtime"]))
+    if "baseline" in wanted:
+        controllers["baseline"] = BaselineController(inp["baseline"], inp["drone"], inp["camera"])
     setup = FlightSetup(inp["drone"], inp["camera"], inp["render"], inp["sim"], inp["perception"], inp["randomization"],
                         ctx.device)
-    with torch_threads(ctx.threads):  # splits fly side by side, as the render stages do
-        trials = evaluate(controllers, {split.name: tasks}, setup, inp["eval"])
+    trials = []
+    if "expert" in wanted:
+        with CASADI_LOCK:
+            trials += evaluate({"expert": _expert(ctx, n)}, {split.name: tasks}, setup, inp["eval"])
+    if controllers:
+        with torch_threads(ctx.threads):  # splits fly side by side, as the render stages do
+            trials += evaluate(controllers, {split.name: tasks}, setup, inp["eval"])
+    order = {c: i for i, c in enumerate(wanted)}
+    trials.sort(key=lambda t: order[t.controller])  # eval.controllers order, every controller's trials in trial order
     save_trials(trials, tmp)
     rates = {ctrl: {o: r["rate"] for o, r in m["outcomes"].items()} for ctrl, m in summarize(trials)[split.name].items()}
     return {"split": split.name, "trials": len(trials), "outcome_rates": rates}
 
 
 EVALUATE_SPLIT = Stage(
-    "evaluate_split", "evaluate split", "1", "evaluation",
+    "evaluate_split", "evaluate split", "2", "evaluation",
     "eval (without splits), the split, its scenes' specs, baseline, semantics, drone, camera, render, sim, perception, "
-    "randomization, runtime", {"onnx": "onnx"}, _split_body, _split_slice)
+    "randomization, runtime; with the expert rung also expert, tree_expert, trajectory",
+    {"onnx": "onnx", "tree:*": "tree"}, _split_body, _split_slice)
+# evaluate_split 2: the controller ladder (eval.controllers), the expert over each target's tree
 
 
-def split_node(onnx: Node, split: EvalSplit, scenes: dict[str, SceneSpec], eval_params: EvalParams,
+def tree_role(i: int) -> str:
+    return f"tree:{i}"
+
+
+def split_node(onnx: Node, split: EvalSplit, scenes: dict[str, SceneParams], trees: list[list[Node]], eval_params: EvalParams,
                baseline: BaselineParams, semantics: SemanticsParams, drone: DroneParams, camera: CameraParams,
                render: RenderParams, sim: SimParams, perception: PerceptionParams, randomization: RandomizationParams,
-               runtime: RuntimeParams) -> Node:
-    """scenes: the spec of every scene the split flies in, by name."""
+               runtime: RuntimeParams, expert: MPCParams, tree_expert: TreeExpertParams,
+               trajectory: TrajectoryParams) -> Node:
+    """scenes: the spec of every scene the split flies in, by name; trees: each target's [scene, centroid, tree] nodes,
+    in target order (the expert rung's; unused and left out of the key without it)."""
     inputs = {"eval": eval_params, "baseline": baseline, "semantics": semantics, "drone": drone, "camera": camera,
               "render": render, "sim": sim, "perception": perception, "randomization": randomization,
               "runtime": runtime, "split": split, "scenes": scenes}
-    return node(EVALUATE_SPLIT, inputs, f"split {split.name}", onnx=onnx)
+    ups: dict[str, Node] = {"onnx": onnx}
+    if "expert" in eval_params.controllers:
+        inputs |= {"expert": expert, "tree_expert": tree_expert, "trajectory": trajectory, "tree_chains": trees}
+        ups |= {tree_role(i): chain[-1] for i, chain in enumerate(trees)}
+    return node(EVALUATE_SPLIT, inputs, f"split {split.name}", **ups)
 
 
 # --- the report over every split -----------------------------------------------------------------
@@ -107,7 +156,7 @@ REPORT = Stage("evaluate", "report", "2", "evaluation", "the split names, sim.go
 # evaluate 2: the report of per-split stages
 
 
-def report_node(splits: list[Node], onnx: Node, scenes: dict[str, SceneSpec], goal_radius: float, fps: float) -> Node:
+def report_node(splits: list[Node], onnx: Node, scenes: dict[str, SceneParams], goal_radius: float, fps: float) -> Node:
     """splits: the split nodes in eval.splits order; scenes: the spec of every scene they fly in (for the plots)."""
     names = [s.inputs["split"].name for s in splits]
     inputs = {"splits": names, "goal_radius": goal_radius, "fps": fps, "scenes": scenes, "onnx": onnx.key}

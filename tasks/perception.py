@@ -11,7 +11,7 @@ import torch
 
 from singer_core.data import DatasetParams, ShardWriter
 from singer_core.perception.factory import make_backend, perceive_sequences, render_camera
-from singer_core.perception.semantic_field import PerceptionParams
+from singer_core.perception.params import PerceptionParams
 from singer_core.render import RenderParams, make_renderer
 from singer_core.render.camera import CameraParams
 from singer_core.threads import torch_threads

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from singer_core.scene import GaussianScene, build_scene
-from singer_core.scene.spec import SceneSpec
+from singer_core.scene.spec import SceneParams
 from singer_core.semantics import SemanticsParams, label_embeddings, locate, make_encoder, query_scores
 from singer_core.semantics.field import query_embedding
 from tasks.stage import Node, Stage, StageContext, drop, node, run_stage
@@ -26,7 +26,7 @@ def _scene_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
 SCENE = Stage("scene", "scene build", "1", "scene", "the scene spec (conf/scene/<name>.yaml)", {}, _scene_body)
 
 
-def scene_node(spec: SceneSpec) -> Node:
+def scene_node(spec: SceneParams) -> Node:
     return node(SCENE, spec, spec.name)
 
 
@@ -35,7 +35,7 @@ def load_scene(folder: Path) -> GaussianScene:
     return GaussianScene.load(Path(folder) / "scene.npz")
 
 
-def get_scene(spec: SceneSpec, ctx: StageContext) -> GaussianScene:
+def get_scene(spec: SceneParams, ctx: StageContext) -> GaussianScene:
     """The built scene for `spec`, from the store (built and published first if absent): `singer render`,
     `singer scenes`, evaluation and generation share one cache entry per spec."""
     n = scene_node(spec)

@@ -20,7 +20,7 @@ def load_group(cls: type[T], option: str | Path) -> T:
 
 
 def scene_spec(name: str):
-    """conf/scene/NAME.yaml as a SceneSpec, through the factory's own loader."""
+    """conf/scene/NAME.yaml as a SceneParams, through the factory's own loader."""
     from flows.config import load_scene_spec
 
     return load_scene_spec(name)

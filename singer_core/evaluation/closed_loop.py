@@ -40,7 +40,7 @@ from singer_core.errors import ConfigError, SingerError
 from singer_core.geometry import quat_from_euler, yaw_of
 from singer_core.perception.clock import advance, perception_due
 from singer_core.perception.factory import make_backend, render_camera
-from singer_core.perception.semantic_field import PerceptionParams
+from singer_core.perception.params import PerceptionParams
 from singer_core.render import RenderOutput, make_renderer
 from singer_core.render.base import Renderer
 from singer_core.render.camera import CameraParams
@@ -50,6 +50,9 @@ from singer_core.sim import SimParams, Simulator, find_viewpoint
 from singer_core.sim.rollouts import RandomizationParams
 
 OBS_KEYS = ("t", "altitude", "velocity", "quat", "semantic", "image")
+# The evaluation ladder, on the same trials: the privileged tree expert (the ceiling of imitation), the vision policy,
+# the classical baseline.
+CONTROLLERS = ("expert", "policy", "baseline")
 PRIVILEGED_KEYS = ("state", "theta", "target", "active")
 OUTCOMES = ("goal", "within_1m", "beyond_1m", "not_in_view", "collision")
 SUCCESS_OUTCOMES = ("goal", "within_1m", "beyond_1m")
@@ -150,7 +153,7 @@ class EvalParams:
     rule); altitude_jitter: m, uniform ± on the start height; start_clearance: m from solid Gaussians;
     still_speed (m/s), still_rate (rad/s), still_time_s: a trial ends after hovering this long;
     seed: root seed of starts and θ; video_trials: trials per split and controller whose frames are
-    kept for the MP4
+    kept for the MP4; controllers: the rungs of CONTROLLERS flown on the same trials
     """
 
     splits: list[EvalSplit]
@@ -167,8 +170,12 @@ class EvalParams:
     still_time_s: float = 2.0
     seed: int = 0
     video_trials: int = 2
+    controllers: list[str] = field(default_factory=lambda: ["expert", "policy", "baseline"])
 
     def __post_init__(self) -> None:
+        bad = [c for c in self.controllers if c not in CONTROLLERS]
+        if bad or not self.controllers or len(set(self.controllers)) != len(self.controllers):
+            raise ConfigError(f"eval.controllers must be distinct names from {list(CONTROLLERS)}, got {list(self.controllers)}")
         if not self.splits:
             raise ConfigError("eval.splits is empty; define at least one split with targets")
         names = [s.name for s in self.splits]

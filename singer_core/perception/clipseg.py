@@ -23,7 +23,6 @@ from __future__ import annotations
 import hashlib
 import os
 import warnings
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -36,65 +35,8 @@ from singer_core.errors import ConfigError, require
 from singer_core.perception.clipseg_onnx import CHECKPOINT, CLIPSegOnnx, torch_dtype
 from singer_core.perception.clipseg_preprocess import CLIPSegError, PixelSpec, preprocess
 from singer_core.perception.colormap import NormalizerState, RunningNormalizer, heatmap
+from singer_core.perception.params import SCORES, WEIGHTS_KEY, CLIPSegParams  # noqa: F401 - CLIPSegParams re-exported
 from singer_core.render.base import RenderOutput
-
-SCORES = ("logits", "sigmoid")
-ENGINES = ("torch", "onnx")
-ONNX_DTYPES = ("auto", "float32", "float16")
-WEIGHTS_KEY = "perception.clipseg.weights"
-
-
-@dataclass(unsafe_hash=True)  # not frozen: OmegaConf makes the Optional node of a frozen dataclass read-only,
-class CLIPSegParams:           # so Hydra could not merge clipseg.yaml into it; the frozen PerceptionParams holds it
-    """The `perception.clipseg` section (conf/perception/clipseg.yaml).
-
-    weights: folder with the checkpoint in Hugging Face layout (config.json, model.safetensors or
-        pytorch_model.bin, preprocessor_config.json, tokenizer files); relative to the working directory
-    engine: "torch" (PyTorch) or "onnx" (onnxruntime session of the `singer perception export` model)
-    onnx: where `singer perception export` writes the model and the onnx engine reads it
-        ("" = <paths.artifacts>/perception/clipseg.onnx)
-    onnx_dtype: "auto" (float16 with device=cuda, float32 on CPU), "float32" or "float16" (needs CUDA)
-    score: what the normaliser sees: raw "logits" (the paper) or their "sigmoid" probability
-    render_scale: RGB frames for CLIPSeg are rendered at this multiple of the policy resolution (same
-        field of view; 5 x 128x72 is the 640x360 reference camera); logits come back at policy resolution
-    batch_size: frames per model call (bounds GPU memory; larger batches use the GPU better)
-    opset: ONNX opset of the export
-    parity_batch: frames in the export's parity check (also run at batch 1, proving the batch is dynamic)
-    parity_tol: largest |onnx - torch| logit accepted for a float32 export
-    parity_tol_fp16: the same for a float16 export (compared with PyTorch fp16 on the GPU)
-    """
-
-    weights: str
-    engine: str
-    onnx: str
-    onnx_dtype: str
-    score: str
-    render_scale: int
-    batch_size: int
-    opset: int
-    parity_batch: int
-    parity_tol: float
-    parity_tol_fp16: float
-
-    def __post_init__(self) -> None:
-        require(self.engine in ENGINES, ConfigError,
-                f"perception.clipseg.engine must be one of {list(ENGINES)}, got '{self.engine}'")
-        require(self.onnx_dtype in ONNX_DTYPES, ConfigError,
-                f"perception.clipseg.onnx_dtype must be one of {list(ONNX_DTYPES)}, got '{self.onnx_dtype}'")
-        require(self.score in SCORES, ConfigError,
-                f"perception.clipseg.score must be one of {list(SCORES)}, got '{self.score}'")
-        require(self.render_scale >= 1, ConfigError, f"perception.clipseg.render_scale must be >= 1, got {self.render_scale}")
-        require(self.batch_size >= 1 and self.parity_batch >= 1, ConfigError,
-                f"perception.clipseg.batch_size and parity_batch must be >= 1, got {self.batch_size}, {self.parity_batch}")
-        require(self.opset >= 14, ConfigError, f"perception.clipseg.opset must be >= 14 (attention export), got {self.opset}")
-        require(self.parity_tol > 0 and self.parity_tol_fp16 > 0, ConfigError,
-                f"perception.clipseg.parity_tol and parity_tol_fp16 must be > 0, got {self.parity_tol}, {self.parity_tol_fp16}")
-
-    def export_dtype(self, device: str) -> str:
-        """The ONNX model's float type for ``device`` ("auto": half on CUDA, where it is fast)."""
-        if self.onnx_dtype == "auto":
-            return "float16" if str(device).startswith("cuda") else "float32"
-        return self.onnx_dtype
 
 
 # --- the weights folder ----------------------------------------------------------------------------------

@@ -8,46 +8,13 @@ scales each rollout's frames against the range seen so far, and turbo turns the 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import torch
 
 from singer_core.errors import ConfigError
-from singer_core.perception.clipseg import CLIPSegParams
-from singer_core.perception.colormap import NORMALIZER_MODES, NormalizerState, RunningNormalizer, heatmap
+from singer_core.perception.colormap import NormalizerState, heatmap
+from singer_core.perception.params import PERCEPTION_BACKENDS, PerceptionParams  # noqa: F401 - re-exported
 from singer_core.render.base import RenderOutput
-
-PERCEPTION_BACKENDS = ("semantic_field", "clipseg")
-
-
-@dataclass(frozen=True)
-class PerceptionParams:
-    """backend: semantic_field | clipseg; normalizer: running "max" (the paper) or "minmax" over a
-    rollout; eps: floor of the normaliser's denominator; rate_hz: how often perception updates on
-    board (the runtime loop; data generation perceives every control step); clipseg: the CLIPSeg
-    section (conf/perception/clipseg.yaml; None for the semantic field)."""
-
-    backend: str
-    normalizer: str
-    eps: float
-    rate_hz: float
-    clipseg: CLIPSegParams | None = None
-
-    def __post_init__(self) -> None:
-        if self.backend not in PERCEPTION_BACKENDS:
-            raise ConfigError(f"perception.backend must be one of {list(PERCEPTION_BACKENDS)}, got '{self.backend}'")
-        if self.normalizer not in NORMALIZER_MODES:
-            raise ConfigError(f"perception.normalizer must be one of {list(NORMALIZER_MODES)}, got '{self.normalizer}'")
-        if not self.eps > 0:
-            raise ConfigError(f"perception.eps must be > 0, got {self.eps}")
-        if not self.rate_hz > 0:
-            raise ConfigError(f"perception.rate_hz must be > 0, got {self.rate_hz}")
-        if self.backend == "clipseg" and self.clipseg is None:
-            raise ConfigError("perception.backend=clipseg needs the perception.clipseg section: select it with perception=clipseg")
-
-    def normalizer_obj(self) -> RunningNormalizer:
-        return RunningNormalizer(mode=self.normalizer, eps=self.eps)
 
 
 class SemanticFieldBackend:

@@ -26,7 +26,7 @@ from singer_core.policy.runtime import PolicyRuntime, PolicyRuntimeError, Runtim
 from singer_core.policy.svnet import (
     CheckpointError,
     SVNet,
-    SVNetConfig,
+    SVNetParams,
     check_architecture,
     load_checkpoint,
     read_checkpoint,
@@ -49,7 +49,7 @@ __all__ = [
     "RuntimeParams",
     "RuntimeState",
     "SVNet",
-    "SVNetConfig",
+    "SVNetParams",
     "TrainParams",
     "TrainResult",
     "WindowBatches",

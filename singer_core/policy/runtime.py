@@ -28,7 +28,7 @@ from singer_core.errors import ConfigError, SingerError, require
 from singer_core.perception import NormalizerState, RunningNormalizer, turbo
 from singer_core.perception.clock import advance, perception_due
 from singer_core.policy.features import ONBOARD_DIM, PolicyInputs, onboard_from_state, policy_inputs
-from singer_core.policy.svnet import SVNet, SVNetConfig
+from singer_core.policy.svnet import SVNet, SVNetParams
 
 
 class PolicyRuntimeError(SingerError):
@@ -90,7 +90,7 @@ class _OnnxPolicy:
         meta = session.get_modelmeta().custom_metadata_map
         require("singer.config" in meta, PolicyRuntimeError, "ONNX session lacks singer.config metadata; "
                 "export it with singer_core.policy.export.export_onnx")
-        self.cfg = SVNetConfig.from_dict(json.loads(meta["singer.config"]), "ONNX metadata singer.config")
+        self.cfg = SVNetParams.from_dict(json.loads(meta["singer.config"]), "ONNX metadata singer.config")
         self.action_mean = np.asarray(json.loads(meta["singer.action_mean"]), dtype=np.float32)
         self.float_image = session.get_inputs()[1].type != "tensor(uint8)"
 
@@ -117,7 +117,7 @@ class PolicyRuntime:
     def __init__(self, policy: SVNet | Any, params: RuntimeParams | None = None) -> None:
         self.params = params or RuntimeParams()
         self.policy = _TorchPolicy(policy) if isinstance(policy, SVNet) else _OnnxPolicy(policy)
-        self.cfg: SVNetConfig = self.policy.cfg
+        self.cfg: SVNetParams = self.policy.cfg
         self.normalizer = RunningNormalizer(self.params.normalizer_mode)
         init = self.params.initial_command
         self.initial_command = self.policy.action_mean if init is None else np.asarray(init, dtype=np.float32)

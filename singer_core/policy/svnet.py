@@ -39,7 +39,7 @@ class CheckpointError(SingerError):
 class SVNetArch:
     """SV-Net's widths and layout, whatever the image size: the `train.*` keys of conf/train, defined here once.
 
-    `TrainParams` inherits these fields (so conf/train stays one flat group) and `SVNetConfig` adds the
+    `TrainParams` inherits these fields (so conf/train stays one flat group) and `SVNetParams` adds the
     image size; neither copies them.
 
     history_steps: past steps in the history window (15 values each); history_hidden: history MLP widths
@@ -78,7 +78,7 @@ class SVNetArch:
 
 
 @dataclass(frozen=True)
-class SVNetConfig(SVNetArch):
+class SVNetParams(SVNetArch):
     """Architecture of SV-Net (everything a checkpoint must agree on, plus dropout): `SVNetArch` + image size."""
 
     image_height: int = 72
@@ -93,7 +93,7 @@ class SVNetConfig(SVNetArch):
         return json.loads(json.dumps(asdict(self)))
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any], where: str) -> SVNetConfig:
+    def from_dict(cls, d: dict[str, Any], where: str) -> SVNetParams:
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(d) - known)
         require(not unknown, CheckpointError, f"{where}: unknown config keys {unknown}; it was written by other code")
@@ -134,7 +134,7 @@ class VisionEncoder(nn.Module):
     Layout: [avg pool vision_input_pool] -> stride-2 stem conv -> per fire stage: maxpool + 2 fire modules.
     """
 
-    def __init__(self, cfg: SVNetConfig) -> None:
+    def __init__(self, cfg: SVNetParams) -> None:
         super().__init__()
         # Optional average pool of the heatmap first: a smooth blob loses little, the CNN costs pool^2 less.
         pool_in = [nn.AvgPool2d(cfg.vision_input_pool)] if cfg.vision_input_pool > 1 else []
@@ -174,7 +174,7 @@ class VisionEncoder(nn.Module):
 class SVNet(nn.Module):
     """The full policy; see the module docstring. Submodules: history, theta_head, vision, command."""
 
-    def __init__(self, cfg: SVNetConfig) -> None:
+    def __init__(self, cfg: SVNetParams) -> None:
         super().__init__()
         self.cfg = cfg
         hd = history_dim(cfg.history_steps)
@@ -287,7 +287,7 @@ def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     return ck
 
 
-def check_architecture(found: SVNetConfig, expected: SVNetConfig, where: str) -> None:
+def check_architecture(found: SVNetParams, expected: SVNetParams, where: str) -> None:
     """Raise CheckpointError naming the first architecture key (not dropout) on which the two differ."""
     a, b = found.to_dict(), expected.to_dict()
     if (a["image_height"], a["image_width"]) != (b["image_height"], b["image_width"]):
@@ -304,16 +304,16 @@ def check_architecture(found: SVNetConfig, expected: SVNetConfig, where: str) ->
             )
 
 
-def load_checkpoint(path: str | os.PathLike[str], expected: SVNetConfig | None = None) -> tuple[SVNet, dict]:
+def load_checkpoint(path: str | os.PathLike[str], expected: SVNetParams | None = None) -> tuple[SVNet, dict]:
     """Checkpoint -> (model in eval mode on CPU, checkpoint dict without the weights).
 
     expected: the architecture the caller wants; a mismatch raises CheckpointError naming the key
     """
     ck = read_checkpoint(path)
-    cfg = SVNetConfig.from_dict(ck["config"], str(path))
+    cfg = SVNetParams.from_dict(ck["config"], str(path))
     if expected is not None:
         check_architecture(cfg, expected, str(path))
-        cfg = SVNetConfig(**{**cfg.to_dict(), "dropout": expected.dropout})
+        cfg = SVNetParams(**{**cfg.to_dict(), "dropout": expected.dropout})
     model = SVNet(cfg)
     try:
         model.load_state_dict(ck["state_dict"])

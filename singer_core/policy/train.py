@@ -36,7 +36,7 @@ from singer_core.data.reader import SPLIT_LEVELS
 from singer_core.errors import ConfigError, require
 from singer_core.policy.batches import ItemTensors, StageTables, epoch_batches
 from singer_core.policy.features import ONBOARD_DIM, history_delta_steps, history_dim
-from singer_core.policy.svnet import CheckpointError, SVNet, SVNetArch, SVNetConfig, load_checkpoint, save_checkpoint
+from singer_core.policy.svnet import CheckpointError, SVNet, SVNetArch, SVNetParams, load_checkpoint, save_checkpoint
 from singer_core.threads import torch_threads
 
 STAGES = ("history", "command")
@@ -91,9 +91,9 @@ class TrainParams(SVNetArch):
         require(self.max_batches_per_epoch is None or self.max_batches_per_epoch >= 1, ConfigError,
                 f"train.max_batches_per_epoch must be >= 1 or null, got {self.max_batches_per_epoch}")
 
-    def model_config(self, image_height: int, image_width: int) -> SVNetConfig:
+    def model_config(self, image_height: int, image_width: int) -> SVNetParams:
         """The architecture these params ask for on images of the given size."""
-        return SVNetConfig(image_height=image_height, image_width=image_width, **self.arch_dict())
+        return SVNetParams(image_height=image_height, image_width=image_width, **self.arch_dict())
 
 
 @dataclass
@@ -105,7 +105,7 @@ class TrainResult:
     history: one dict per epoch {stage, epoch, train_loss, samples_per_s, samples_per_cpu_s, val_loss,
         val_rmse_<dim>}; samples_per_cpu_s divides by the process's CPU time (all threads) instead of the wall
         clock: with one thread on a shared machine it stays near an idle machine's samples_per_s;
-    samples_per_s: training throughput (optimiser steps only, no validation); config: SVNetConfig dict;
+    samples_per_s: training throughput (optimiser steps only, no validation); config: SVNetParams dict;
     split_digest: identifies the train/val split (stage 2 refuses a stage-1 checkpoint of another split)
     prepare_s: seconds spent once reading the dataset into item tensors (not in samples_per_s)
     """

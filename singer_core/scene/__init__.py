@@ -12,22 +12,21 @@ from singer_core.scene.builders import (
     parts_bbox,
 )
 from singer_core.scene.gaussian_scene import GaussianScene, SceneObject
-from singer_core.scene.spec import ObjectSpec, OpeningSpec, PartSpec, SceneSpec, load_scene_spec
+from singer_core.scene.spec import ObjectParams, OpeningParams, PartParams, SceneParams
 from singer_core.scene.templates import TEMPLATES, template_parts
 
 __all__ = [
     "STRUCTURE_LABELS",
     "TEMPLATES",
     "GaussianScene",
-    "ObjectSpec",
-    "OpeningSpec",
-    "PartSpec",
+    "ObjectParams",
+    "OpeningParams",
+    "PartParams",
     "SceneObject",
-    "SceneSpec",
+    "SceneParams",
     "area_extent",
     "build_object",
     "build_scene",
-    "load_scene_spec",
     "navigable_bounds",
     "object_parts",
     "parts_bbox",

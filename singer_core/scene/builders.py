@@ -1,4 +1,4 @@
-"""Procedural scene builder: `SceneSpec` -> `GaussianScene` (room or open area plus labelled objects).
+"""Procedural scene builder: `SceneParams` -> `GaussianScene` (room or open area plus labelled objects).
 
 Indoor: a room centred on the origin, x in [-Lx/2, Lx/2] (north wall at +x), y in [-Ly/2, Ly/2]
 (east wall at +y), floor z = 0, ceiling z = -H, windows and doors cut into the walls. Outdoor: a
@@ -26,7 +26,7 @@ from singer_core.scene.primitives import (
     surfel_frames,
     texture_colors,
 )
-from singer_core.scene.spec import ObjectSpec, OpeningSpec, PartSpec, SceneSpec
+from singer_core.scene.spec import ObjectParams, OpeningParams, PartParams, SceneParams
 from singer_core.scene.templates import template_parts
 
 STRUCTURE_LABELS = frozenset({"floor", "wall", "ceiling", "window", "door", "ground", "hedge", "fence",
@@ -34,26 +34,26 @@ STRUCTURE_LABELS = frozenset({"floor", "wall", "ceiling", "window", "door", "gro
 COARSE = 1.5  # treeline trees and window/door frames use this multiple of their base spacing
 
 
-def object_parts(obj: ObjectSpec) -> list[PartSpec]:
+def object_parts(obj: ObjectParams) -> list[PartParams]:
     """The object's primitives in its own frame at scale 1 (template, explicit parts or one shape)."""
     if obj.template is not None:
         return template_parts(obj.template, obj.color)
     if obj.shape is not None:
         size = [float(s) for s in obj.size]
         color = list(obj.color) if obj.color is not None else [0.6, 0.6, 0.6]
-        return [PartSpec(obj.shape, size, [0.0, 0.0, -size[2] / 2], [0.0, 0.0, 0.0], color, obj.texture, 0.2)]
+        return [PartParams(obj.shape, size, [0.0, 0.0, -size[2] / 2], [0.0, 0.0, 0.0], color, obj.texture, 0.2)]
     if obj.color is not None:
-        return [PartSpec(p.shape, p.size, p.offset, p.rotation_deg, list(obj.color), p.texture, p.texture_scale)
+        return [PartParams(p.shape, p.size, p.offset, p.rotation_deg, list(obj.color), p.texture, p.texture_scale)
                 for p in obj.parts]
     return list(obj.parts)
 
 
-def _part_rotation(part: PartSpec) -> np.ndarray:
+def _part_rotation(part: PartParams) -> np.ndarray:
     roll, pitch, yaw = np.deg2rad(np.asarray(part.rotation_deg, float))
     return quat_to_rotmat(quat_from_euler(roll, pitch, yaw))
 
 
-def parts_bbox(parts: list[PartSpec], position, yaw_deg: float = 0.0,
+def parts_bbox(parts: list[PartParams], position, yaw_deg: float = 0.0,
                scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """World AABB [3], [3] of the parts' bounding boxes once placed (every sampled mean lies inside)."""
     r_obj = rot_z(np.deg2rad(yaw_deg))
@@ -67,7 +67,7 @@ def parts_bbox(parts: list[PartSpec], position, yaw_deg: float = 0.0,
     return pts.min(0), pts.max(0)
 
 
-def navigable_bounds(spec: SceneSpec) -> tuple[np.ndarray, np.ndarray]:
+def navigable_bounds(spec: SceneParams) -> tuple[np.ndarray, np.ndarray]:
     """Free interior shrunk by bounds_margin: [3], [3] world metres (z from -(H - m) to -m)."""
     lx, ly, h = (float(v) for v in spec.size)
     wall = spec.boundary_depth if spec.kind == "outdoor" and spec.boundary != "none" else 0.0
@@ -76,12 +76,12 @@ def navigable_bounds(spec: SceneSpec) -> tuple[np.ndarray, np.ndarray]:
             np.array([lx / 2 - wall - m, ly / 2 - wall - m, -m]))
 
 
-def sky_radius(spec: SceneSpec) -> float:
+def sky_radius(spec: SceneParams) -> float:
     """Radius (m) of the outdoor sky dome: beyond the area's corners and the treeline."""
     return 0.5 * float(np.hypot(spec.size[0], spec.size[1])) + 4.0
 
 
-def area_extent(spec: SceneSpec) -> tuple[np.ndarray, np.ndarray]:
+def area_extent(spec: SceneParams) -> tuple[np.ndarray, np.ndarray]:
     """The box objects must stay inside: the room (indoor), or the area's footprint up to the sky
     dome (outdoor, where trees and lamp posts may rise above the flight ceiling)."""
     lx, ly, h = (float(v) for v in spec.size)
@@ -90,7 +90,7 @@ def area_extent(spec: SceneSpec) -> tuple[np.ndarray, np.ndarray]:
 
 
 # --- turning samples into a one-object GaussianScene ------------------------------------------------
-def _surfels(label: str, s: SurfaceSamples, rgb: np.ndarray, spacing: float, spec: SceneSpec,
+def _surfels(label: str, s: SurfaceSamples, rgb: np.ndarray, spacing: float, spec: SceneParams,
              rng: np.random.Generator) -> GaussianScene:
     quats, log_scales = surfel_frames(s, spacing, spec.thickness_ratio, spec.surfel_scale_ratio)
     rgb = np.clip(rgb + rng.normal(0.0, spec.color_jitter, rgb.shape), 0.0, 1.0)
@@ -103,7 +103,7 @@ def _surfels(label: str, s: SurfaceSamples, rgb: np.ndarray, spacing: float, spe
     )
 
 
-def _place_parts(parts: list[PartSpec], position, yaw_deg: float, scale: float, spacing: float, jitter: float,
+def _place_parts(parts: list[PartParams], position, yaw_deg: float, scale: float, spacing: float, jitter: float,
                  rng: np.random.Generator) -> tuple[SurfaceSamples, np.ndarray]:
     """Sample every part at world-metre spacing, texture it in its own frame, then place it: samples, rgb [N, 3]."""
     r_obj, t_obj = rot_z(np.deg2rad(yaw_deg)), np.asarray(position, float)
@@ -116,18 +116,18 @@ def _place_parts(parts: list[PartSpec], position, yaw_deg: float, scale: float, 
     return SurfaceSamples.concat(samples), np.concatenate(colors)
 
 
-def _build_parts(label: str, parts: list[PartSpec], position, yaw_deg: float, scale: float, spacing: float,
-                 spec: SceneSpec, rng: np.random.Generator) -> GaussianScene:
+def _build_parts(label: str, parts: list[PartParams], position, yaw_deg: float, scale: float, spacing: float,
+                 spec: SceneParams, rng: np.random.Generator) -> GaussianScene:
     s, rgb = _place_parts(parts, position, yaw_deg, scale, spacing, spec.position_jitter, rng)
     return _surfels(label, s, rgb, spacing, spec, rng)
 
 
-def _rng(spec: SceneSpec, group: int, k: int) -> np.random.Generator:
+def _rng(spec: SceneParams, group: int, k: int) -> np.random.Generator:
     """Independent stream per (group, element): 0 = structure, 1 = spec.objects."""
     return np.random.default_rng([spec.seed, group, k])
 
 
-def _asset_object(obj: ObjectSpec) -> GaussianScene:
+def _asset_object(obj: ObjectParams) -> GaussianScene:
     """A trained 3DGS PLY placed with its bbox bottom-centre at obj.position."""
     try:
         from singer_core.scene import ply
@@ -141,7 +141,7 @@ def _asset_object(obj: ObjectSpec) -> GaussianScene:
     return ply.to_scene(g, obj.label, obj.label, np.zeros(3), np.zeros(3))
 
 
-def build_object(obj: ObjectSpec, spec: SceneSpec, rng: np.random.Generator) -> GaussianScene:
+def build_object(obj: ObjectParams, spec: SceneParams, rng: np.random.Generator) -> GaussianScene:
     """One labelled object as a single-object GaussianScene (world frame)."""
     obj.validate("object")
     if obj.asset is not None:
@@ -156,7 +156,7 @@ def build_object(obj: ObjectSpec, spec: SceneSpec, rng: np.random.Generator) -> 
 _WALL_NORMALS = {"north": (1, 0), "south": (-1, 0), "east": (0, 1), "west": (0, -1)}  # outward, xy
 
 
-def _wall_frame(wall: str, spec: SceneSpec):
+def _wall_frame(wall: str, spec: SceneParams):
     """(mid-point on the floor [3], outward unit normal [3], 'right as seen from inside' [3], length, yaw_deg)."""
     lx, ly, _ = spec.size
     out = np.array([*_WALL_NORMALS[wall], 0.0])
@@ -166,7 +166,7 @@ def _wall_frame(wall: str, spec: SceneSpec):
     return mid, out, right, float(length), float(np.rad2deg(np.arctan2(out[1], out[0])))
 
 
-def _opening_parts(o: OpeningSpec) -> tuple[list[PartSpec], str]:
+def _opening_parts(o: OpeningParams) -> tuple[list[PartParams], str]:
     """Pane/panel and frame in the opening's frame (x outward through the wall, y right, z down)."""
     w, h, b = o.width, o.height, (0.0 if o.kind == "door" else o.bottom)
     frame_c = [0.95, 0.95, 0.93] if o.kind == "window" else [0.35, 0.25, 0.18]
@@ -175,16 +175,16 @@ def _opening_parts(o: OpeningSpec) -> tuple[list[PartSpec], str]:
     if o.kind == "window":
         bars.append(([0.08, w + 0.12, 0.06], (-0.04, 0.0, b - 0.06)))
         bars.append(([0.06, 0.04, h], (-0.035, 0.0, b)))  # mullion
-        pane = PartSpec("box", [0.02, w, h], [-0.012, 0.0, -(b + h / 2)], [0, 0, 0], [0.72, 0.86, 0.97], "noise", 0.5)
+        pane = PartParams("box", [0.02, w, h], [-0.012, 0.0, -(b + h / 2)], [0, 0, 0], [0.72, 0.86, 0.97], "noise", 0.5)
     else:
-        pane = PartSpec("box", [0.04, w, h], [-0.025, 0.0, -h / 2], [0, 0, 0], [0.45, 0.3, 0.2], "wood", 0.12)
+        pane = PartParams("box", [0.04, w, h], [-0.025, 0.0, -h / 2], [0, 0, 0], [0.45, 0.3, 0.2], "wood", 0.12)
         bars.append(([0.05, 0.12, 0.03], (-0.07, w / 2 - 0.12, 0.95)))  # handle
-    parts = [pane] + [PartSpec("box", s, [at[0], at[1], -(at[2] + s[2] / 2)], [0, 0, 0], frame_c, "plain", 0.2)
+    parts = [pane] + [PartParams("box", s, [at[0], at[1], -(at[2] + s[2] / 2)], [0, 0, 0], frame_c, "plain", 0.2)
                       for s, at in bars]
     return parts, o.kind
 
 
-def _room(spec: SceneSpec) -> list[GaussianScene]:
+def _room(spec: SceneParams) -> list[GaussianScene]:
     """Floor (normal up, -z), ceiling (normal +z), four walls (normals inward) with openings cut out."""
     lx, ly, h = (float(v) for v in spec.size)
     sp, jit = spec.structure_spacing, spec.position_jitter
@@ -217,7 +217,7 @@ def _room(spec: SceneSpec) -> list[GaussianScene]:
 
 
 # --- outdoor area ------------------------------------------------------------------------------------
-def _boundary_parts(spec: SceneSpec) -> list[PartSpec]:
+def _boundary_parts(spec: SceneParams) -> list[PartParams]:
     """Hedge/wall boxes or fence posts and rails in a band of boundary_depth along the area's edge."""
     lx, ly, _ = (float(v) for v in spec.size)
     d, hb = spec.boundary_depth, spec.boundary_height
@@ -226,7 +226,7 @@ def _boundary_parts(spec: SceneSpec) -> list[PartSpec]:
     if spec.boundary in ("hedge", "wall"):
         tex = "leaves" if spec.boundary == "hedge" else "brick"
         period = 0.3 if tex == "brick" else 0.2
-        return [PartSpec("box", [sx, sy, hb], [cx, cy, -hb / 2], [0, 0, 0], spec.boundary_color, tex, period)
+        return [PartParams("box", [sx, sy, hb], [cx, cy, -hb / 2], [0, 0, 0], spec.boundary_color, tex, period)
                 for (cx, cy), (sx, sy) in sides]
     parts = []
     for (cx, cy), (sx, sy) in sides:  # fence: posts every ~2 m and three rails
@@ -234,15 +234,15 @@ def _boundary_parts(spec: SceneSpec) -> list[PartSpec]:
         n = max(2, int(np.ceil(max(sx, sy) / 2.0)) + 1)
         for t in np.linspace(-max(sx, sy) / 2, max(sx, sy) / 2, n):
             px, py = (cx + t, cy) if along_x else (cx, cy + t)
-            parts.append(PartSpec("box", [0.1, 0.1, hb], [px, py, -hb / 2], [0, 0, 0], spec.boundary_color, "wood",
+            parts.append(PartParams("box", [0.1, 0.1, hb], [px, py, -hb / 2], [0, 0, 0], spec.boundary_color, "wood",
                                   0.1))
         for frac in (0.25, 0.55, 0.85):
             size = [max(sx, sy), 0.04, 0.12] if along_x else [0.04, max(sx, sy), 0.12]
-            parts.append(PartSpec("box", size, [cx, cy, -frac * hb], [0, 0, 0], spec.boundary_color, "wood", 0.1))
+            parts.append(PartParams("box", size, [cx, cy, -frac * hb], [0, 0, 0], spec.boundary_color, "wood", 0.1))
     return parts
 
 
-def _treeline(spec: SceneSpec) -> list[tuple[str, tuple[float, float], float]]:
+def _treeline(spec: SceneParams) -> list[tuple[str, tuple[float, float], float]]:
     """(template, (x, y), yaw_deg) of trees every treeline_spacing metres along the boundary band."""
     lx, ly, _ = (float(v) for v in spec.size)
     if spec.treeline_spacing <= 0:
@@ -256,7 +256,7 @@ def _treeline(spec: SceneSpec) -> list[tuple[str, tuple[float, float], float]]:
     return [("tree" if k % 2 else "pine_tree", p, 37.0 * k) for k, p in enumerate(pts)]
 
 
-def _sky(spec: SceneSpec, rng: np.random.Generator) -> GaussianScene:
+def _sky(spec: SceneParams, rng: np.random.Generator) -> GaussianScene:
     """Upper hemisphere (z < 0) around the area, normals inward, pale near the horizon, with clouds."""
     radius = sky_radius(spec)
     area = 2 * np.pi * radius**2
@@ -275,7 +275,7 @@ def _sky(spec: SceneSpec, rng: np.random.Generator) -> GaussianScene:
     return _surfels("sky", s, rgb * (1 - cloud) + 0.97 * cloud, spec.sky_spacing, spec, rng)
 
 
-def _outdoor(spec: SceneSpec) -> list[GaussianScene]:
+def _outdoor(spec: SceneParams) -> list[GaussianScene]:
     """Ground (normal up), boundary ring, treeline (one object) and sky dome."""
     lx, ly, _ = (float(v) for v in spec.size)
     sp = spec.structure_spacing
@@ -298,7 +298,7 @@ def _outdoor(spec: SceneSpec) -> list[GaussianScene]:
     return scenes
 
 
-def build_scene(spec: SceneSpec) -> GaussianScene:
+def build_scene(spec: SceneParams) -> GaussianScene:
     """The whole scene: structure objects first, then spec.objects in order (object ids follow that order)."""
     parts = _room(spec) if spec.kind == "indoor" else _outdoor(spec)
     for i, obj in enumerate(spec.objects):

@@ -1,4 +1,4 @@
-"""`PartSpec`: one primitive of an object, and the checks every scene spec shares.
+"""`PartParams`: one primitive of an object, and the checks every scene spec shares.
 
 Its own module so that the object templates (`templates.py`) and the scene specs (`spec.py`, which checks
 template names) both build on it without importing each other.
@@ -36,7 +36,7 @@ def _check_positive(key: str, value: float) -> None:
 
 
 @dataclass(frozen=True)
-class PartSpec:
+class PartParams:
     """One primitive of an object.
 
     shape: box | cylinder (axis along object z) | sphere (ellipsoid)

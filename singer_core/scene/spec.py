@@ -1,23 +1,22 @@
-"""Typed scene configs: `SceneSpec` (the `scene` config group), `ObjectSpec`, `PartSpec`, `OpeningSpec`.
+"""Typed scene configs: `SceneParams` (the `scene` config group), `ObjectParams`, `PartParams`, `OpeningParams`.
 
 Frames (DESIGN.md): world x north, y east, z down; the floor/ground is z = 0 and the room is at
 negative z. An object's own frame is x forward, y right, z down with its origin at the centre of its
 base on the floor, so a part 0.7 m above the floor has offset z = -0.7.
 
-Validation lives in ``SceneSpec.__post_init__`` and walks the nested specs with their full key path
+Validation lives in ``SceneParams.__post_init__`` and walks the nested specs with their full key path
 ("scene.objects[3].shape ..."). OmegaConf builds children before their parent, so a child that
-validated itself would lose that path; ``PartSpec``/``ObjectSpec``/``OpeningSpec`` therefore expose
-``validate(key)`` and the builder calls it for specs built outside a ``SceneSpec``.
+validated itself would lose that path; ``PartParams``/``ObjectParams``/``OpeningParams`` therefore expose
+``validate(key)`` and the builder calls it for specs built outside a ``SceneParams``.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from pathlib import Path
 
 from singer_core.errors import ConfigError
-from singer_core.scene.part import SHAPES, TEXTURES, PartSpec, _check_choice, _check_color, _check_positive, _check_vec
+from singer_core.scene.part import SHAPES, TEXTURES, PartParams, _check_choice, _check_color, _check_positive, _check_vec
 
 KINDS = ("indoor", "outdoor")
 WALLS = ("north", "south", "east", "west")
@@ -26,7 +25,7 @@ BOUNDARIES = ("hedge", "fence", "wall", "none")
 
 
 @dataclass(frozen=True)
-class ObjectSpec:
+class ObjectParams:
     """A labelled object: a template, explicit parts, one primitive (shape + size) or a 3DGS PLY asset.
 
     label: what a person would call it ("office chair"); every Gaussian of the object carries it
@@ -42,7 +41,7 @@ class ObjectSpec:
 
     label: str = "object"
     template: str | None = None
-    parts: list[PartSpec] = field(default_factory=list)
+    parts: list[PartParams] = field(default_factory=list)
     shape: str | None = None
     size: list[float] = field(default_factory=lambda: [0.5, 0.5, 0.5])
     texture: str = "plain"
@@ -95,7 +94,7 @@ class ObjectSpec:
 
 
 @dataclass(frozen=True)
-class OpeningSpec:
+class OpeningParams:
     """A window or door cut into an indoor wall.
 
     wall: north (x = +Lx/2) | south | east (y = +Ly/2) | west; center: metres along the wall from its
@@ -126,7 +125,7 @@ class OpeningSpec:
 
 
 @dataclass(frozen=True)
-class SceneSpec:
+class SceneParams:
     """A procedural scene: the `scene` config group (conf/scene/<name>.yaml).
 
     kind: indoor (room centred on the origin: x in [-Lx/2, Lx/2], y in [-Ly/2, Ly/2], floor z = 0,
@@ -163,7 +162,7 @@ class SceneSpec:
     ceiling_color: list[float] = field(default_factory=lambda: [0.93, 0.93, 0.92])
     ceiling_texture: str = "plain"
     texture_scale: float = 0.6
-    openings: list[OpeningSpec] = field(default_factory=list)
+    openings: list[OpeningParams] = field(default_factory=list)
     # structure (outdoor): ground, boundary ring, treeline, sky dome
     ground_color: list[float] = field(default_factory=lambda: [0.32, 0.5, 0.22])
     ground_texture: str = "grass"
@@ -176,7 +175,7 @@ class SceneSpec:
     sky_color: list[float] = field(default_factory=lambda: [0.62, 0.78, 0.95])
     structure_spacing: float = 0.12
     sky_spacing: float = 0.6
-    objects: list[ObjectSpec] = field(default_factory=list)
+    objects: list[ObjectParams] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if not self.name or self.name in (".", "..") or not all(c.isalnum() or c in "_-." for c in self.name):
@@ -231,18 +230,3 @@ class SceneSpec:
     def to_dict(self) -> dict:
         """JSON-able nested dict (goes into GaussianScene.meta['spec'])."""
         return dataclasses.asdict(self)
-
-
-def load_scene_spec(path: str | Path) -> SceneSpec:
-    """Read conf/scene/<name>.yaml into a validated SceneSpec (structured merge, as Hydra does)."""
-    from omegaconf import OmegaConf
-    from omegaconf.errors import OmegaConfBaseException
-
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"scene config {path} does not exist; pick one of conf/scene/*.yaml")
-    try:
-        cfg = OmegaConf.merge(OmegaConf.structured(SceneSpec), OmegaConf.load(path))
-        return OmegaConf.to_object(cfg)
-    except OmegaConfBaseException as e:
-        raise ConfigError(f"scene config {path}: {str(e).splitlines()[0]}") from e

@@ -107,7 +107,7 @@
   expect: ["queries.targets has an empty query for scene 'office'"]
 - id: missing_query
   args: [status, "queries.targets=[{scene: office}]"]
-  expect: [TargetConfig, "missing mandatory value: query"]
+  expect: [TargetParams, "missing mandatory value: query"]
 - id: unknown_scene
   args: [status, "queries.targets=[{scene: atlantis, query: chair}]"]
   expect: ["unknown scene 'atlantis'", "shipped scenes: courtyard"]

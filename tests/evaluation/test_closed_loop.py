@@ -32,13 +32,13 @@ from singer_core.evaluation import (
     write_report,
 )
 from singer_core.geometry import quat_from_euler, quat_to_rotmat
-from singer_core.perception.semantic_field import PerceptionParams
+from singer_core.perception.params import PerceptionParams
 from singer_core.render.camera import CameraParams
 from singer_core.render.params import RenderParams
 from singer_core.scene.gaussian_scene import GaussianScene
-from singer_core.scene.spec import load_scene_spec
 from singer_core.sim import SimParams
 from singer_core.sim.rollouts import RandomizationParams
+from tests.configs import scene_spec
 
 DRONE = DroneParams(mass=1.144, k_th=1.144 * 9.81 / 0.41, gravity=9.81, thrust_min=0.0, thrust_max=1.0,
                     omega_max=[5.0, 5.0, 5.0], radius=0.2, physics_hz=100, control_hz=20)
@@ -268,15 +268,15 @@ def test_a_split_alone_flies_the_same_starts_as_with_others(task):
 
 
 def test_policy_runtime_adapter_flies(task):
-    from singer_core.policy import PolicyRuntime, SVNet, SVNetConfig
+    from singer_core.policy import PolicyRuntime, SVNet, SVNetParams
 
     torch.manual_seed(0)
-    net = SVNet(SVNetConfig(image_height=18, image_width=32, vision_pool=[2, 4], dropout=0.0)).eval()
+    net = SVNet(SVNetParams(image_height=18, image_width=32, vision_pool=[2, 4], dropout=0.0)).eval()
     p = params(duration_s=0.5)
     x0, theta = sample_starts(task, SETUP, p, np.random.default_rng(4), 2)
     trials = fly_trials(PolicyController(PolicyRuntime(net)), task, SETUP, p, x0, theta, name="policy")
     assert len(trials) == 2 and all(t.outcome in OUTCOMES for t in trials)
-    wrong = PolicyController(PolicyRuntime(SVNet(SVNetConfig(image_height=24, image_width=32)).eval()))
+    wrong = PolicyController(PolicyRuntime(SVNet(SVNetParams(image_height=24, image_width=32)).eval()))
     with pytest.raises(EvaluationError, match="camera.width/height"):
         fly_trials(wrong, task, SETUP, p, x0, theta)
 
@@ -286,10 +286,10 @@ def test_rendering_only_perception_steps_changes_nothing_for_the_policy(task):
     rate 20) and one that renders only the due steps (12, the default) must fly it identically."""
     from dataclasses import replace
 
-    from singer_core.policy import PolicyRuntime, SVNet, SVNetConfig
+    from singer_core.policy import PolicyRuntime, SVNet, SVNetParams
 
     torch.manual_seed(0)
-    net = SVNet(SVNetConfig(image_height=18, image_width=32, vision_pool=[2, 4], dropout=0.0)).eval()
+    net = SVNet(SVNetParams(image_height=18, image_width=32, vision_pool=[2, 4], dropout=0.0)).eval()
     p = params(duration_s=1.0)
     x0, theta = sample_starts(task, SETUP, p, np.random.default_rng(5), 2)
     class Recording(PolicyController):
@@ -335,7 +335,7 @@ def test_default_eval_config_loads_and_names_shipped_labels():
     assert easy == {(t.scene, t.query) for t in training}
     for split in p.splits:
         for t in split.targets:
-            labels = {o.label for o in load_scene_spec(f"conf/scene/{t.scene}.yaml").objects}
+            labels = {o.label for o in scene_spec(t.scene).objects}
             assert t.query in labels, (split.name, t)
     assert not {t.scene for t in p.splits[2].targets} & {t.scene for t in training}
     assert not {t.query for s in p.splits[1:] for t in s.targets} & {t.query for t in training}

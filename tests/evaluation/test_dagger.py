@@ -18,14 +18,14 @@ from singer_core.evaluation import (
     sample_starts,
     window_starts,
 )
-from singer_core.policy import PolicyRuntime, SVNet, SVNetConfig
+from singer_core.policy import PolicyRuntime, SVNet, SVNetParams
 from tests.evaluation.test_closed_loop import DRONE, SETUP, params
 
 
 @pytest.fixture(scope="module")
 def net() -> SVNet:
     torch.manual_seed(0)
-    return SVNet(SVNetConfig(image_height=18, image_width=32, vision_pool=[2, 4], dropout=0.0)).eval()
+    return SVNet(SVNetParams(image_height=18, image_width=32, vision_pool=[2, 4], dropout=0.0)).eval()
 
 
 def flights(ctrl, task, p, seed=4, n=3):

@@ -12,7 +12,7 @@ import torch
 from torch.utils.data import BatchSampler, SubsetRandomSampler
 
 from singer_core.data import SingerDataset
-from singer_core.policy import SVNetConfig, TrainParams, WindowBatches, read_checkpoint, train
+from singer_core.policy import SVNetParams, TrainParams, WindowBatches, read_checkpoint, train
 from singer_core.policy.batches import ItemTensors, StageTables, epoch_batches, pool_pixel_sums
 from singer_core.policy.svnet import SVNetArch
 from singer_core.policy.train import compute_normalization, split_items, stage_tables, step_outputs
@@ -22,9 +22,9 @@ from tests.policy.test_train import FAST, make_dataset
 CPU = torch.device("cpu")
 
 
-def small_config(pool: int = 2) -> SVNetConfig:
+def small_config(pool: int = 2) -> SVNetParams:
     """24x32 heatmaps, one fire stage, a 2x2 feature grid: fits any of the pools tested."""
-    return SVNetConfig(image_height=24, image_width=32, vision_input_pool=pool, vision_pool=[2, 2], vision_fire=[16],
+    return SVNetParams(image_height=24, image_width=32, vision_input_pool=pool, vision_pool=[2, 2], vision_fire=[16],
                        dropout=0.0)
 
 
@@ -149,7 +149,7 @@ def test_pooled_pixel_sums_equal_pooling_the_normalised_image():
 def test_train_params_own_no_copy_of_the_network_fields():
     """TrainParams inherits SVNetArch: every network field reaches the model config, none is listed twice."""
     arch = {f for f in SVNetArch.__dataclass_fields__}
-    assert arch < set(TrainParams.__dataclass_fields__) and arch < set(SVNetConfig.__dataclass_fields__)
+    assert arch < set(TrainParams.__dataclass_fields__) and arch < set(SVNetParams.__dataclass_fields__)
     p = TrainParams(latent_dim=4, vision_fire=[8], vision_hidden=[16], history_hidden=[12], dropout=0.3)
     cfg = p.model_config(24, 32)
     assert cfg.to_dict() == {**SVNetArch(**p.arch_dict()).arch_dict(), "image_height": 24, "image_width": 32}

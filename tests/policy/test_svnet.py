@@ -12,7 +12,7 @@ from singer_core.geometry import quat_from_axis_angle, quat_from_euler, quat_mul
 from singer_core.policy import (
     FeatureError,
     SVNet,
-    SVNetConfig,
+    SVNetParams,
     WindowBatches,
     collate_items,
     history_delta_steps,
@@ -22,7 +22,7 @@ from singer_core.policy import (
 )
 from tests.policy.test_train import make_dataset
 
-CFG = SVNetConfig(image_height=24, image_width=32, dropout=0.0)
+CFG = SVNetParams(image_height=24, image_width=32, dropout=0.0)
 
 
 @pytest.fixture(autouse=True)
@@ -33,7 +33,7 @@ def one_thread():
     torch.set_num_threads(n)
 
 
-def random_model(cfg: SVNetConfig = CFG, seed: int = 0) -> SVNet:
+def random_model(cfg: SVNetParams = CFG, seed: int = 0) -> SVNet:
     """Untrained model with non-trivial normalisation statistics."""
     torch.manual_seed(seed)
     m = SVNet(cfg).eval()
@@ -63,7 +63,7 @@ def test_shapes_and_image_dtypes():
         assert u.shape == (6, 4) and torch.isfinite(u).all()
         assert m.latent(x["history"]).shape == (6, 8) and m.predict_theta(x["history"]).shape == (6, 2)
         np.testing.assert_allclose(m(x["history"], x["image"].float(), x["onboard"]), u, atol=1e-6)
-    full = SVNet(SVNetConfig())  # the default 72x128 size builds and runs
+    full = SVNet(SVNetParams())  # the default 72x128 size builds and runs
     with torch.no_grad():
         out = full(torch.zeros(2, 75), torch.zeros(2, 3, 72, 128, dtype=torch.uint8), torch.zeros(2, 8))
     assert out.shape == (2, 4)
@@ -121,9 +121,9 @@ def test_window_batches_equal_the_window_dataset_items(tmp_path):
 
 def test_config_validation_names_the_key():
     with pytest.raises(ConfigError, match="train.dropout"):
-        SVNetConfig(dropout=1.0)
+        SVNetParams(dropout=1.0)
     with pytest.raises(ConfigError, match="train.vision_pool"):
-        SVNet(SVNetConfig(image_height=8, image_width=8))
+        SVNet(SVNetParams(image_height=8, image_width=8))
 
 
 def test_input_pool_averages_the_heatmap_before_the_cnn(tmp_path):
@@ -132,7 +132,7 @@ def test_input_pool_averages_the_heatmap_before_the_cnn(tmp_path):
     from singer_core.policy.svnet import CheckpointError, load_checkpoint, save_checkpoint
 
     torch.manual_seed(0)
-    pooled = SVNet(SVNetConfig(vision_input_pool=2)).eval()
+    pooled = SVNet(SVNetParams(vision_input_pool=2)).eval()
     img = torch.rand(3, 3, 72, 128) * 255
     with torch.no_grad():
         feats = pooled.vision.cnn(img)
@@ -147,4 +147,4 @@ def test_input_pool_averages_the_heatmap_before_the_cnn(tmp_path):
     np.testing.assert_allclose(onnx_u, u, atol=1e-4)
     ck = save_checkpoint(pooled, tmp_path / "c.pt", "command", {})
     with pytest.raises(CheckpointError, match="vision_input_pool"):
-        load_checkpoint(ck, expected=SVNetConfig(vision_input_pool=1))
+        load_checkpoint(ck, expected=SVNetParams(vision_input_pool=1))

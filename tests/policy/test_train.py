@@ -17,7 +17,7 @@ from singer_core.geometry import quat_from_euler, quat_to_euler
 from singer_core.perception import RunningNormalizer, turbo
 from singer_core.policy import (
     CheckpointError,
-    SVNetConfig,
+    SVNetParams,
     TrainParams,
     load_checkpoint,
     read_checkpoint,
@@ -153,14 +153,14 @@ def test_checkpoint_round_trip_with_weights_only(stage1, data):
     raw = torch.load(res.checkpoints["history"], weights_only=True)
     assert raw["stage"] == "history" and raw["config"]["image_height"] == 24
     model, info = load_checkpoint(res.checkpoints["history"])
-    again, _ = load_checkpoint(res.checkpoints["history"], expected=SVNetConfig(**info["config"]))
+    again, _ = load_checkpoint(res.checkpoints["history"], expected=SVNetParams(**info["config"]))
     hist = torch.randn(7, 75) * model.history_std + model.history_mean
     assert torch.equal(model.predict_theta(hist), again.predict_theta(hist))
 
 
 def test_wrong_architecture_checkpoint_is_a_clear_error(stage1, data, tmp_path):
     params, res, _ = stage1
-    cfg = SVNetConfig(**{**read_checkpoint(res.checkpoints["history"])["config"], "vision_dim": 64})
+    cfg = SVNetParams(**{**read_checkpoint(res.checkpoints["history"])["config"], "vision_dim": 64})
     with pytest.raises(CheckpointError, match=r"trained with vision width 16, config asks 64 \(train.vision_dim\); re"):
         load_checkpoint(res.checkpoints["history"], expected=cfg)
     with pytest.raises(CheckpointError, match="history latent width 8, config asks 4"):

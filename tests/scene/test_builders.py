@@ -17,8 +17,8 @@ from singer_core.geometry import quat_to_rotmat
 from singer_core.scene import (
     STRUCTURE_LABELS,
     TEMPLATES,
-    ObjectSpec,
-    SceneSpec,
+    ObjectParams,
+    SceneParams,
     area_extent,
     build_object,
     build_scene,
@@ -40,14 +40,14 @@ except ImportError:
     HAS_PLY = False
 
 
-def _uses_asset(spec: SceneSpec) -> bool:
+def _uses_asset(spec: SceneParams) -> bool:
     return any(o.asset is not None for o in spec.objects)
 
 
-def load(name: str) -> SceneSpec:
+def load(name: str) -> SceneParams:
     """The factory's own loader (flows.config.load_scene_spec: Hydra's structured merge)."""
     spec = scene_spec(name)
-    assert isinstance(spec, SceneSpec)
+    assert isinstance(spec, SceneParams)
     return spec
 
 
@@ -76,7 +76,7 @@ def test_shipped_scene_builds_within_budget(name, built):
     assert 10_000 <= scene.num_gaussians <= 100_000
     assert np.all(scene.bounds_min < scene.bounds_max)
     assert json.loads(json.dumps(scene.meta["spec"])) == spec.to_dict()
-    assert load_group(SceneSpec, CONF / f"{name}.yaml") == spec  # a plain structured merge gives the same spec
+    assert load_group(SceneParams, CONF / f"{name}.yaml") == spec  # a plain structured merge gives the same spec
     counts = np.bincount(scene.object_ids, minlength=len(scene.objects))
     assert (counts > 0).all(), "every object (structure included) has Gaussians"
     assert "floor" in scene.labels if spec.kind == "indoor" else "ground" in scene.labels
@@ -138,8 +138,8 @@ def test_box_surfel_normals_follow_face_normals():
 
 
 def test_placed_box_top_face_points_up_and_sides_turn_with_yaw():
-    spec = SceneSpec(name="t")
-    obj = ObjectSpec(label="crate", shape="box", size=[1.0, 0.6, 0.4], position=[1.0, 2.0, 0.0], yaw_deg=30.0)
+    spec = SceneParams(name="t")
+    obj = ObjectParams(label="crate", shape="box", size=[1.0, 0.6, 0.4], position=[1.0, 2.0, 0.0], yaw_deg=30.0)
     g = build_object(obj, spec, np.random.default_rng(1))
     normal = quat_to_rotmat(g.quats)[:, :, 2]
     top = np.isclose(g.means[:, 2], -0.4, atol=1e-5)
@@ -159,10 +159,10 @@ def test_curved_primitives_have_outward_unit_normals():
 
 
 def test_every_template_and_texture_builds():
-    spec = SceneSpec(name="t")
+    spec = SceneParams(name="t")
     rng = np.random.default_rng(3)
     for name in TEMPLATES:
-        obj = ObjectSpec(label=name, template=name)
+        obj = ObjectParams(label=name, template=name)
         for i, p in enumerate(object_parts(obj)):
             p.validate(f"{name}.parts[{i}]")
         g = build_object(obj, spec, rng)
@@ -201,9 +201,9 @@ def test_drone_can_fly_between_objects_at_cruise_altitude(built):
 
 @pytest.mark.parametrize("boundary, sky, treeline", [("fence", False, 3.0), ("none", True, 0.0), ("wall", False, 0.0)])
 def test_outdoor_variants_build(boundary, sky, treeline):
-    spec = SceneSpec(name="yard", kind="outdoor", size=[10.0, 8.0, 3.0], boundary=boundary, sky=sky,
+    spec = SceneParams(name="yard", kind="outdoor", size=[10.0, 8.0, 3.0], boundary=boundary, sky=sky,
                      treeline_spacing=treeline, structure_spacing=0.2,
-                     objects=[ObjectSpec(label="bench", template="bench", position=[1.0, 1.0, 0.0])])
+                     objects=[ObjectParams(label="bench", template="bench", position=[1.0, 1.0, 0.0])])
     scene = build_scene(spec)
     assert ("sky" in scene.labels) == sky and ("treeline" in scene.labels) == (treeline > 0)
     assert (boundary in scene.labels) == (boundary != "none")
@@ -215,8 +215,8 @@ def test_outdoor_variants_build(boundary, sky, treeline):
 
 @pytest.mark.skipif(not HAS_PLY, reason="singer_core.scene.ply is not importable")
 def test_asset_object_stands_at_its_position_at_the_asked_size():
-    spec = SceneSpec(name="t")
-    obj = ObjectSpec(label="donut", asset="donut_fused.ply", asset_scale=1.45, asset_rotation_deg=[180.0, 0.0, 0.0],
+    spec = SceneParams(name="t")
+    obj = ObjectParams(label="donut", asset="donut_fused.ply", asset_scale=1.45, asset_rotation_deg=[180.0, 0.0, 0.0],
                      position=[1.0, 2.0, -0.5], yaw_deg=40.0)
     g = build_object(obj, spec, np.random.default_rng(0))
     assert g.num_gaussians == 45_624 and g.labels == ["donut"]
@@ -228,10 +228,10 @@ def test_asset_object_stands_at_its_position_at_the_asked_size():
         build_object(dataclasses.replace(obj, color=[1.0, 0.0, 0.0]), spec, np.random.default_rng(0))
 
 
-def _spec_from(overrides: dict) -> SceneSpec:
+def _spec_from(overrides: dict) -> SceneParams:
     base = {"name": "bad", "size": [8.0, 6.0, 3.0], "objects": [{"label": "box", "shape": "box"}]}
     base.update(overrides)
-    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(SceneSpec), OmegaConf.create(base)))
+    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(SceneParams), OmegaConf.create(base)))
 
 
 CHAIR = {"label": "chair", "template": "office_chair"}

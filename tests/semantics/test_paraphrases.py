@@ -11,7 +11,7 @@ from omegaconf import OmegaConf
 from benchmarks.bench_semantics import CASES, load_cases, outcome, rates
 from singer_core.errors import QueryError
 from singer_core.scene.builders import build_scene
-from singer_core.scene.spec import SceneSpec
+from singer_core.scene.spec import SceneParams
 from singer_core.semantics import MiniLMEncoder, SemanticsParams, candidate_labels, label_embeddings, locate
 
 SCENES = Path(__file__).resolve().parents[2] / "conf" / "scene"
@@ -20,7 +20,7 @@ CONF = Path(__file__).resolve().parents[2] / "conf" / "semantics" / "minilm.yaml
 
 @pytest.fixture(scope="module")
 def scenes():
-    specs = {f.stem: OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(SceneSpec), OmegaConf.load(f)))
+    specs = {f.stem: OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(SceneParams), OmegaConf.load(f)))
              for f in sorted(SCENES.glob("*.yaml"))}
     return {name: build_scene(spec) for name, spec in specs.items()}
 
