@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zarr
-from omegaconf import OmegaConf
 
 from singer_core.data import (
     ARRAY_NAMES,
@@ -26,6 +25,7 @@ from singer_core.data import (
 )
 from singer_core.data import writer as writer_mod
 from singer_core.errors import ConfigError
+from tests.configs import load_group
 
 ROOT = Path(__file__).resolve().parents[2]
 PARAMS = DatasetParams(image_height=24, image_width=32, shard_windows=2, compression_level=3)
@@ -332,6 +332,5 @@ def test_params_validation_and_yaml():
     with pytest.raises(ConfigError, match="dataset.compression_level"):
         DatasetParams(compression_level=12)
     assert DatasetParams(window_s=1.0, control_hz=10.0, window_steps=10).steps == 10
-    cfg = OmegaConf.merge(OmegaConf.structured(DatasetParams), OmegaConf.load(ROOT / "conf/dataset/default.yaml"))
-    params = OmegaConf.to_object(cfg)
+    params = load_group(DatasetParams, "dataset/default")
     assert isinstance(params, DatasetParams) and params.steps == 40

@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from omegaconf import OmegaConf
 
 from singer_core.data import DatasetParams, ShardWriter, SingerDataset, finalize_dataset
 from singer_core.dynamics import rk4_step
@@ -24,6 +23,7 @@ from singer_core.policy import (
     train,
 )
 from singer_core.policy.train import split_items
+from tests.configs import load_group
 
 ROOT = Path(__file__).resolve().parents[2]
 G, DT = 9.81, 0.05
@@ -94,8 +94,7 @@ def stage1(data, tmp_path_factory):
 
 
 def test_yaml_loads_into_train_params_and_bad_values_name_the_key():
-    cfg = OmegaConf.merge(OmegaConf.structured(TrainParams), OmegaConf.load(ROOT / "conf/train/default.yaml"))
-    p = OmegaConf.to_object(cfg)
+    p = load_group(TrainParams, "train/default")
     assert isinstance(p, TrainParams) and p.lr == 1e-4 and p.batch_size == 64 and p.history_steps == 5
     with pytest.raises(ConfigError, match="train.lr"):
         TrainParams(lr=-1.0)

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from omegaconf import OmegaConf
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
@@ -24,6 +23,7 @@ from singer_core.semantics import (
     query_embedding,
     query_scores,
 )
+from tests.configs import load_group
 
 CONF = Path(__file__).resolve().parents[2] / "conf" / "semantics" / "minilm.yaml"
 
@@ -83,8 +83,7 @@ def office() -> GaussianScene:
 
 
 def test_yaml_gives_the_dataclass():
-    cfg = OmegaConf.merge(OmegaConf.structured(SemanticsParams), OmegaConf.load(CONF))
-    params = OmegaConf.to_object(cfg)
+    params = load_group(SemanticsParams, CONF)
     assert isinstance(params, SemanticsParams) and params == SemanticsParams()
 
 
