@@ -45,6 +45,17 @@ def page_text(url: str, profile: Path, budget_ms: int = 20_000) -> str:
     return re.sub(r"\s+", " ", html.unescape(re.sub(r"<[^>]+>", " ", dom)))
 
 
+def page_text_with(url: str, profile: Path, expected: list[str], tries: int = 3) -> str:
+    """`page_text` of a page whose list renders lazily (Prefect's V1 runs list is a virtual scroller, drawn when
+    the browser reports it in view, which headless Chromium sometimes does only after the dump): loaded again, in a
+    fresh profile, until every `expected` string is there, `tries` times at most; the last text either way."""
+    for i in range(tries):
+        text = page_text(url, profile.with_name(f"{profile.name}-{i}"), budget_ms=60_000)
+        if all(e in text for e in expected):
+            break
+    return text
+
+
 def alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -194,8 +205,11 @@ def test_two_runs_compare_in_mlflow_under_their_parents_and_prefect_opens_on_the
             assert nested and {c.strip() for c in nested[1].split(",")} == children[name], text[:3000]
             assert f"{dataset} ({digest}) training" in text, text[:3000]
 
-        # Prefect: the runs page (V1 UI, where the sign-up dialog was) lists both flow runs by their labels.
-        text = page_text(f"http://127.0.0.1:{pp}/runs", tmp_path / "chrome-prefect")
-        assert "Join the Prefect Community" not in text and "Notify me about Prefect updates" not in text, text[:3000]
-        assert all(f"pipeline {label}" in text for label in labels.values()), text[:3000]
+        # Prefect: the runs pages of both UIs (V1, where the sign-up dialog was, and V2, where "/" leads) list both
+        # flow runs by their labels, with no community sign-up (nor any other promotion) over them.
+        for page, sep in (("runs", " "), ("v2/runs", " / ")):
+            names = [f"pipeline{sep}{label}" for label in labels.values()]
+            text = page_text_with(f"http://127.0.0.1:{pp}/{page}", tmp_path / f"chrome-{page.replace('/', '-')}", names)
+            assert "community" not in text.lower() and "Notify me about Prefect updates" not in text, text[:3000]
+            assert all(n in text for n in names), text[:3000]
         assert {p.data.tags["singer.prefect_flow_run"] for p in parents.values()} == set(labels.values())
