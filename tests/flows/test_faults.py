@@ -202,8 +202,8 @@ def test_final_run_reuses_everything_and_equals_the_uninterrupted_run(chain):
     for st in ("train_history", "train_command"):
         key = ref["learn"][st]["key"]
         assert a.record(st, key)["summary"]["best_val_loss"] == b.record(st, key)["summary"]["best_val_loss"]
-        losses = [[{k: v for k, v in e.items() if k != "samples_per_s"} for e in json.loads((x.path(st, key) /
-                   "history.json").read_text())] for x in (a, b)]  # every epoch's losses; throughput is timing
+        losses = [[{k: v for k, v in e.items() if not k.startswith("samples_per_")} for e in json.loads(
+                   (x.path(st, key) / "history.json").read_text())] for x in (a, b)]  # every epoch's losses; throughput is timing
         assert losses[0] == losses[1]
     ek = ref["evaluate"]["key"]
     assert json.loads((a.path("evaluate", ek) / "metrics.json").read_text()) == \
