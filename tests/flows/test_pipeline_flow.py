@@ -31,8 +31,9 @@ def test_training_change_reruns_only_training_export_and_evaluation(pipeline):
     import mlflow
 
     runs = mlflow.search_runs(experiment_names=["singer"])
-    assert len(runs) == 6  # 2 x (train_history, train_command, evaluate)
-    assert set(runs["params.train.lr"]) == {"0.0001", "0.0003"}
+    stage_runs = runs[runs["tags.stage"].isin(["train_history", "train_command", "evaluate"])]
+    assert len(stage_runs) == 6  # 2 x (train_history, train_command, evaluate), beside their pipelines' parent runs
+    assert set(stage_runs["params.train.lr"]) == {"0.0001", "0.0003"}
 
     assert first["evaluate"]["splits"].keys() == {"easy"} and not changed["evaluate"]["splits"]["easy"]["cached"]
     two = "eval.splits=[{name: easy, targets: [{scene: office, query: office chair}]}, " \

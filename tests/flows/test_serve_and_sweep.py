@@ -111,6 +111,7 @@ def test_multirun_sweeps_training_and_each_run_lands_in_mlflow(smoke_pipeline, t
     runs = client.search_runs([client.get_experiment_by_name("singer").experiment_id])
     by_lr: dict[str, set[str]] = {}
     for run in runs:
-        by_lr.setdefault(run.data.params["train.lr"], set()).add(run.info.run_name)
+        if run.data.tags.get("stage") in ("train_history", "train_command", "evaluate"):  # not the parent and sweep runs
+            by_lr.setdefault(run.data.params["train.lr"], set()).add(run.info.run_name)
     assert by_lr == {lr: {"train_history", "train_command", "evaluate"} for lr in ("0.001", "0.0003")}, by_lr
     assert all(run.info.status == "FINISHED" for run in runs)
