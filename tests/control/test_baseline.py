@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from omegaconf import OmegaConf
 
 from singer_core.control.baseline import BaselineController, BaselineParams, target_mask
 from singer_core.dynamics import DroneParams, step
 from singer_core.errors import ConfigError
 from singer_core.geometry import quat_from_euler
 from singer_core.render.camera import CameraParams
+from tests.configs import load_group
 
 DRONE = DroneParams(mass=1.144, k_th=1.144 * 9.81 / 0.41, gravity=9.81, thrust_min=0.0, thrust_max=1.0,
                     omega_max=[5.0, 5.0, 5.0], radius=0.2, physics_hz=100, control_hz=20)
@@ -114,6 +114,5 @@ def test_params_validate_and_yaml_loads():
         BaselineParams(stop_fraction=0.0)
     with pytest.raises(ConfigError, match="baseline.mask_threshold"):
         BaselineParams(mask_threshold=1.5)
-    cfg = OmegaConf.merge(OmegaConf.structured(BaselineParams), OmegaConf.load("conf/baseline/default.yaml"))
-    params = OmegaConf.to_object(cfg)
+    params = load_group(BaselineParams, "baseline/default")
     assert isinstance(params, BaselineParams) and params == BaselineParams()

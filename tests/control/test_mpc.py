@@ -8,21 +8,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from omegaconf import OmegaConf
 
 from singer_core.control import MPCError, MPCExpert, MPCParams, MPCState, track
 from singer_core.dynamics.quadrotor import DroneParams, step
 from singer_core.errors import ConfigError
 from singer_core.geometry import quat_from_euler, quat_mul
 from singer_core.planning.trajectory import Trajectory, TrajectoryParams, shape_trajectory
+from tests.configs import load_group as load
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
 PATH = np.array([[0.0, 0.0, -1.5], [2.0, 0.5, -1.5], [3.0, 2.0, -1.5], [2.5, 4.0, -1.5], [4.0, 5.0, -1.5]])
 CENTROID = np.array([5.0, 5.5, -0.8])
 
 
-def load(cls, path: Path):
-    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(cls), OmegaConf.load(path)))
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from omegaconf import OmegaConf
 
 from singer_core.control import ExpertMap, MPCExpert, MPCParams, TreeExpert, TreeExpertParams, track
 from singer_core.dynamics import DroneParams, hover_state
@@ -16,14 +15,13 @@ from singer_core.planning import RRTStar, RRTStarParams, TrajectoryParams, Tree,
 from singer_core.planning.branches import resample_by_arc_length
 from singer_core.render.camera import CameraParams
 from singer_core.sim import SimParams, Simulator
+from tests.configs import load_group as load
 from tests.sim.test_simulator import wall_scene
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
 CENTROID = np.array([1.0, 0.0, -1.5])  # an object 2 m in front of the wall at x = 3
 
 
-def load(cls, path: Path):
-    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(cls), OmegaConf.load(path)))
 
 
 @pytest.fixture(scope="module")

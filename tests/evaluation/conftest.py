@@ -8,18 +8,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from omegaconf import OmegaConf
 
 from singer_core.control import MPCExpert, MPCParams, TreeExpert, TreeExpertParams
 from singer_core.evaluation import EvalTask
 from singer_core.planning import RRTStar, RRTStarParams, TrajectoryParams
+from tests.configs import load_group as load
 from tests.evaluation.test_closed_loop import DRONE, SETUP, open_scene
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
 
 
-def load(cls, path: Path):
-    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(cls), OmegaConf.load(path)))
 
 
 @pytest.fixture(autouse=True)

@@ -38,7 +38,7 @@ from singer_core.render.params import RenderParams
 from singer_core.scene.gaussian_scene import GaussianScene
 from singer_core.sim import SimParams
 from singer_core.sim.rollouts import RandomizationParams
-from tests.configs import scene_spec
+from tests.configs import load_group, scene_spec
 
 DRONE = DroneParams(mass=1.144, k_th=1.144 * 9.81 / 0.41, gravity=9.81, thrust_min=0.0, thrust_max=1.0,
                     omega_max=[5.0, 5.0, 5.0], radius=0.2, physics_hz=100, control_hz=20)
@@ -327,8 +327,7 @@ def test_bad_input_gives_clear_errors(task):
 
 
 def test_default_eval_config_loads_and_names_shipped_labels():
-    cfg = OmegaConf.merge(OmegaConf.structured(EvalParams), OmegaConf.load("conf/eval/default.yaml"))
-    p = OmegaConf.to_object(cfg)
+    p = load_group(EvalParams, "eval/default")
     assert isinstance(p, EvalParams) and [s.name for s in p.splits] == ["easy", "medium", "hard"]
     easy = {(t.scene, t.query) for t in p.splits[0].targets}
     training = OmegaConf.load("conf/queries/office.yaml").targets

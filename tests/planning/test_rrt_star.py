@@ -11,6 +11,7 @@ from omegaconf import OmegaConf
 from singer_core.errors import ConfigError, SingerError
 from singer_core.planning import PlanningError, RRTStar, RRTStarParams, Tree
 from singer_core.planning.rrt_star import PlanarObstacles, point_segment_distance
+from tests.configs import load_group
 
 HALF = 4.0  # room half-width (m); the room is x, y in [-HALF, HALF], z in [-HEIGHT, 0] (z down)
 HEIGHT = 2.6
@@ -69,8 +70,8 @@ def tree(world) -> Tree:
 
 # --- parameters ---------------------------------------------------------------------------------
 def test_yaml_loads_into_params_and_matches_defaults():
+    params = load_group(RRTStarParams, "planner/rrt_star")
     cfg = OmegaConf.merge(OmegaConf.structured(RRTStarParams), OmegaConf.load("conf/planner/rrt_star.yaml"))
-    params = OmegaConf.to_object(cfg)
     assert isinstance(params, RRTStarParams)
     assert params == RRTStarParams()
     # the nested branches section takes overrides too (a frozen nested dataclass would be read-only)

@@ -6,13 +6,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from omegaconf import OmegaConf
 
 from benchmarks.bench_semantics import CASES, load_cases, outcome, rates
 from singer_core.errors import QueryError
 from singer_core.scene.builders import build_scene
-from singer_core.scene.spec import SceneParams
 from singer_core.semantics import MiniLMEncoder, SemanticsParams, candidate_labels, label_embeddings, locate
+from tests.configs import load_group, scene_spec
 
 SCENES = Path(__file__).resolve().parents[2] / "conf" / "scene"
 CONF = Path(__file__).resolve().parents[2] / "conf" / "semantics" / "minilm.yaml"
@@ -20,14 +19,13 @@ CONF = Path(__file__).resolve().parents[2] / "conf" / "semantics" / "minilm.yaml
 
 @pytest.fixture(scope="module")
 def scenes():
-    specs = {f.stem: OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(SceneParams), OmegaConf.load(f)))
-             for f in sorted(SCENES.glob("*.yaml"))}
+    specs = {f.stem: scene_spec(f.stem) for f in sorted(SCENES.glob("*.yaml"))}
     return {name: build_scene(spec) for name, spec in specs.items()}
 
 
 @pytest.fixture(scope="module")
 def params() -> SemanticsParams:
-    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(SemanticsParams), OmegaConf.load(CONF)))
+    return load_group(SemanticsParams, CONF)
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from omegaconf import OmegaConf
 
 from singer_core.control import MPCExpert, MPCParams
 from singer_core.dynamics import DroneParams
@@ -16,13 +15,12 @@ from singer_core.planning import TrajectoryParams, shape_trajectory
 from singer_core.render.camera import CameraParams
 from singer_core.sim import SimParams, Simulator
 from singer_core.sim.rollouts import RandomizationParams, RolloutParams, randomized_rollouts
+from tests.configs import load_group as load
 from tests.sim.test_simulator import wall_scene
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
 
 
-def load(cls, path: Path):
-    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(cls), OmegaConf.load(path)))
 
 
 @pytest.fixture(scope="module")
