@@ -228,10 +228,11 @@ class EvalTask:
 def prepare_task(scene: GaussianScene, query: str, encoder: Any, semantics: Any) -> EvalTask:
     """Locate ``query`` in ``scene`` and compute its per-Gaussian score, as data generation does."""
     from singer_core.semantics import label_embeddings, locate, query_scores
+    from singer_core.semantics.field import query_embedding
 
     emb = label_embeddings(scene, encoder)
     loc = locate(scene, query, encoder, semantics, label_emb=emb)
-    return EvalTask(scene, query, loc.centroid, query_scores(scene, emb, encoder.encode([query])[0], semantics))
+    return EvalTask(scene, query, loc.centroid, query_scores(scene, emb, query_embedding(encoder, query, semantics), semantics))
 
 
 # --- results ------------------------------------------------------------------------------------------
