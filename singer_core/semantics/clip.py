@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from singer_core.errors import ConfigError, SingerError
+from singer_core.errors import ConfigError
+from singer_core.semantics.cache import encode_cached
 
 KEY = "semantics.model_dir"
 
@@ -63,15 +64,4 @@ class CLIPTextEncoder:
 
     def encode(self, texts: list[str]) -> np.ndarray:
         """texts: T strings -> [T, D] float32 unit rows; already-seen strings come from the cache."""
-        if isinstance(texts, str):
-            raise SingerError(f"CLIPTextEncoder.encode takes a list of strings, got the single string {texts!r}")
-        texts = list(texts)
-        for t in texts:
-            if not isinstance(t, str):
-                raise SingerError(f"CLIPTextEncoder.encode: every text must be a str, got {type(t).__name__} {t!r}")
-        for t in dict.fromkeys(texts):
-            if t not in self._cache:
-                self._cache[t] = self._embed(t)
-        if not texts:
-            return np.zeros((0, self.dim), dtype=np.float32)
-        return np.stack([self._cache[t] for t in texts]).astype(np.float32, copy=False)
+        return encode_cached("CLIPTextEncoder", texts, self._cache, self._embed, self.dim)

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 from singer_core.control import MPCExpert, MPCParams, TreeExpert, TreeExpertParams
 from singer_core.evaluation import EvalTask
@@ -21,11 +20,9 @@ CONF = Path(__file__).resolve().parents[2] / "conf"
 
 
 @pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
+def _one_thread(one_thread):
+    """Every evaluation test on one torch thread (tests/conftest.py's fixture)."""
     yield
-    torch.set_num_threads(n)
 
 
 @pytest.fixture(scope="module")

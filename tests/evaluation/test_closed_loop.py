@@ -51,12 +51,7 @@ SETUP = FlightSetup(
 SPLIT = [EvalSplit("easy", [EvalTarget("open", "target box")])]
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_thread")  # tests/conftest.py
 
 
 def open_scene() -> tuple[GaussianScene, np.ndarray]:

@@ -21,13 +21,7 @@ from singer_core.policy.export import INPUT_NAMES, example_inputs
 from tests.policy.test_svnet import random_model
 from tests.policy.test_train import make_dataset
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_thread")  # tests/conftest.py
 
 
 @pytest.fixture(scope="module")

@@ -25,12 +25,7 @@ from tests.policy.test_train import make_dataset
 CFG = SVNetParams(image_height=24, image_width=32, dropout=0.0)
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_thread")  # tests/conftest.py
 
 
 def random_model(cfg: SVNetParams = CFG, seed: int = 0) -> SVNet:

@@ -1,0 +1,29 @@
+"""The string -> embedding cache both text encoders share (MiniLM, CLIP's text tower): the same query and label
+texts are encoded over and over (every centroid, every evaluation split), so each is embedded once."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from singer_core.errors import SingerError
+
+
+def encode_cached(owner: str, texts: list[str], cache: dict[str, np.ndarray], embed: Callable[[str], np.ndarray],
+                  dim: int) -> np.ndarray:
+    """texts: T strings -> [T, dim] float32 unit rows; `embed(text)` -> a [dim] unit row for a string not in `cache`.
+
+    owner names the encoder in the error for a non-list or non-string input."""
+    if isinstance(texts, str):
+        raise SingerError(f"{owner}.encode takes a list of strings, got the single string {texts!r}")
+    texts = list(texts)
+    for t in texts:
+        if not isinstance(t, str):
+            raise SingerError(f"{owner}.encode: every text must be a str, got {type(t).__name__} {t!r}")
+    for t in dict.fromkeys(texts):
+        if t not in cache:
+            cache[t] = embed(t)
+    if not texts:
+        return np.zeros((0, dim), dtype=np.float32)
+    return np.stack([cache[t] for t in texts]).astype(np.float32, copy=False)
