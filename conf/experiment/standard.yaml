@@ -1,0 +1,64 @@
+# @package _global_
+# Standard preset: between quick and paper, meant to run end to end on a 2-core CPU box in about an hour.
+# 4 training scenes, 12 training queries, 16 branches x 9 randomised 2 s windows per tree (~1,700 windows,
+# ~69k expert samples), evaluated on the SINGER paper's splits with 24 trials each:
+#   easy: training scenes and queries; medium: training scenes, queries never trained on;
+#   hard: an unseen scene (courtyard) with unseen queries; paraphrase: training queries asked in other words.
+queries:
+  targets:
+    - {scene: office, query: office chair}
+    - {scene: office, query: potted plant}
+    - {scene: office, query: whiteboard}
+    - {scene: living_room, query: sofa}
+    - {scene: living_room, query: tv}
+    - {scene: living_room, query: floor lamp}
+    - {scene: warehouse, query: forklift}
+    - {scene: warehouse, query: red barrel}
+    - {scene: warehouse, query: ladder}
+    - {scene: park, query: fountain}
+    - {scene: park, query: park bench}
+    - {scene: park, query: picnic table}
+planner:
+  iterations: 2000
+  branches:
+    num_branches: 16
+randomization:
+  rollouts_per_branch: 9
+runner:
+  branches_per_batch: 8
+train:
+  epochs_history: 8
+  epochs_command: 10
+  batch_size: 128
+  lr: 1.0e-3
+  vision_input_pool: 2
+  cpu_threads: 2
+eval:
+  trials_per_split: 24
+  batch_size: 8
+  duration_s: 12.0
+  splits:
+    - name: easy
+      targets:
+        - {scene: office, query: office chair}
+        - {scene: living_room, query: sofa}
+        - {scene: warehouse, query: forklift}
+        - {scene: park, query: park bench}
+    - name: medium
+      targets:
+        - {scene: office, query: red armchair}
+        - {scene: living_room, query: coffee table}
+        - {scene: warehouse, query: blue barrel}
+        - {scene: park, query: lamp post}
+    - name: hard
+      targets:
+        - {scene: courtyard, query: fire hydrant}
+        - {scene: courtyard, query: dumpster}
+        - {scene: courtyard, query: wooden bench}
+        - {scene: courtyard, query: street lamp}
+    - name: paraphrase
+      targets:
+        - {scene: office, query: desk chair}
+        - {scene: living_room, query: couch}
+        - {scene: warehouse, query: fork lift truck}
+        - {scene: park, query: a bench in the park}
