@@ -35,7 +35,6 @@ class TargetPlan:
     trajectories: Node
     batches: list[list[int]]
     rollouts: list[Node] = field(default_factory=list)
-    perceive: list[Node] = field(default_factory=list)
     shards: list[Node] = field(default_factory=list)
 
 
@@ -49,7 +48,7 @@ class Plan:
     def generation(self) -> list[Node]:
         """Every generation node, upstream first, without duplicates (a scene shared by targets appears once)."""
         out = [n for t in self.targets for n in (t.scene, t.centroid, t.tree, t.trajectories,
-                                                 *[m for trio in zip(t.rollouts, t.perceive, t.shards) for m in trio])]
+                                                 *[m for pair in zip(t.rollouts, t.shards) for m in pair])]
         return _unique([*out, self.dataset])
 
     @functools.cached_property
@@ -168,10 +167,8 @@ def make_plan(cfg: SingerConfig) -> Plan:
         for i, b in enumerate(batches):
             ro = R.rollouts_node(scene, traj, b, cfg.randomization, cfg.expert, cfg.drone, cfg.sim, cfg.dataset.steps,
                                  cfg.seed, fan, label=f"{t.scene} / {t.query} / batch {i}")
-            pe = P.perceive_node(scene, centroid, ro, perceive_in)
             tp.rollouts.append(ro)
-            tp.perceive.append(pe)
-            tp.shards.append(P.shard_node(ro, pe, cfg.dataset, t.scene, t.query, low, high))
+            tp.shards.append(P.shard_node(scene, centroid, ro, perceive_in, cfg.dataset, t.scene, t.query, low, high))
         targets.append(tp)
     dataset = D.dataset_node([s for tp in targets for s in tp.shards], cfg.dataset)
     return Plan(cfg, specs, targets, dataset)

@@ -13,9 +13,9 @@ from collections import defaultdict
 from collections.abc import Callable
 
 # What each stage's summary counts, for a throughput figure in the log lines.
-_COUNTS = {"rollouts": "kept", "perceive": "frames", "shard": "samples", "dataset": "samples",
+_COUNTS = {"rollouts": "kept", "shard": "samples", "dataset": "samples",
            "train_history": "train_samples", "train_command": "train_samples", "evaluate_split": "trials"}
-_UNITS = {"rollouts": "rollouts", "perceive": "frames", "train_history": "samples/epoch",
+_UNITS = {"rollouts": "rollouts", "train_history": "samples/epoch",
           "train_command": "samples/epoch", "evaluate_split": "trials"}
 
 

@@ -3,7 +3,7 @@
     scene        scene build, query centroid            (scene + semantics)
     planning     RRT* tree, branches + trajectories
     rollouts     randomised MPC rollouts per batch of branches
-    perception   render + perceive, shard write         (perception + shards)
+    perception   render + perceive + shard write (per rollout batch)
     dataset      the shards assembled into one Zarr group
     training     history encoder, command policy, ONNX export
     evaluation   one stage per evaluation split, the report

@@ -5,15 +5,15 @@ from __future__ import annotations
 
 from tasks.dataset import DATASET
 from tasks.evaluation import EVALUATE_SPLIT, REPORT
-from tasks.perception import PERCEIVE, SHARD
+from tasks.perception import SHARD
 from tasks.planning import TRAJECTORIES, TREE
 from tasks.rollouts import ROLLOUTS
 from tasks.scene import CENTROID, SCENE
 from tasks.stage import Stage
 from tasks.training import ONNX, TRAIN_COMMAND, TRAIN_HISTORY
 
-STAGES: tuple[Stage, ...] = (SCENE, CENTROID, TREE, TRAJECTORIES, ROLLOUTS, PERCEIVE, SHARD, DATASET, TRAIN_HISTORY,
-                             TRAIN_COMMAND, ONNX, EVALUATE_SPLIT, REPORT)
+STAGES: tuple[Stage, ...] = (SCENE, CENTROID, TREE, TRAJECTORIES, ROLLOUTS, SHARD, DATASET, TRAIN_HISTORY, TRAIN_COMMAND,
+                             ONNX, EVALUATE_SPLIT, REPORT)
 BY_NAME: dict[str, Stage] = {s.name: s for s in STAGES}
 
 

@@ -4,7 +4,7 @@ Off unless the environment variable is set; the reliability tests (and operators
 failure on their own cluster) use it to crash a real `singer` process at a known moment instead of
 racing a timer. Value: comma-separated items `point[#n][:action]`.
 
-point   where. A stage name (`rollouts`, `perceive`, `shard`, `dataset`, `train_history`, ...) fires in
+point   where. A stage name (`rollouts`, `shard`, `dataset`, `train_history`, ...) fires in
         `StageStore.publish` after the stage wrote its whole output into its temporary folder and
         before the output is published: every byte is on disk and nothing is renamed yet, the moment a
         crash is most likely to leave something that looks finished. `<stage>.epoch` fires after each

@@ -1,4 +1,4 @@
-"""Perception and shard stages: render + perceive each rollout batch, then write it as one Zarr part."""
+"""The shard stage: render + perceive each rollout batch and write it as one Zarr part (per rollout batch)."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ from tasks.scene import centroid_query, load_centroid, load_scene
 from tasks.stage import Node, Stage, StageContext, drop, node
 
 
-# --- render + perceive (per rollout batch) -------------------------------------------------------
+# --- perception inputs (checked and fingerprinted once per plan) ----------------------------------
 def clipseg_onnx_path(perception: PerceptionParams, artifacts: str | Path) -> Path:
     """perception.clipseg.onnx, or <artifacts>/perception/clipseg.onnx when it is empty."""
     path = perception.clipseg.onnx if perception.clipseg else ""
@@ -30,7 +30,7 @@ def clipseg_onnx_path(perception: PerceptionParams, artifacts: str | Path) -> Pa
 
 def perceive_inputs(camera: CameraParams, render: RenderParams, perception: PerceptionParams,
                     artifacts: str | Path) -> dict:
-    """The perceive stage's inputs. For CLIPSeg this checks the weights folder (and the ONNX export for
+    """The perception part of the shard stage's inputs. For CLIPSeg this checks the weights folder (and the ONNX export for
     engine=onnx) before any work and fingerprints their content once per plan: the key follows the content
     (weights_digest, onnx_digest), not the folders' paths."""
     inputs = {"camera": camera, "render": render, "perception": perception, "weights_digest": "", "onnx_digest": ""}
@@ -72,15 +72,22 @@ def clipseg_model(weights: str, digest: str, device: str):
     return load_clipseg(weights, device, digest)
 
 
-def _perceive_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
-    """CLIPSeg frames are RGB renders at `render_camera`'s resolution; the semantic field renders the query's
+def _rollouts_folder(ctx: StageContext, n: Node) -> Path:
+    """The folder of the rollout batch this shard reads: the expert's `rollouts` stage or any other stage that
+    writes the same `rollouts.npz` (a DAgger round); the node records which (`rollouts_stage`)."""
+    return ctx.store.path(n.inputs["rollouts_stage"], n.upstream["rollouts"])
+
+
+def _perceive(ctx: StageContext, n: Node, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Render + perceive states [R, T, 10]: images [R, T, 3, H, W] uint8 and semantic [R, T, H, W] float32.
+
+    CLIPSeg frames are RGB renders at `render_camera`'s resolution; the semantic field renders the query's
     similarity channel. ctx.threads pins torch's CPU threads while rendering: more threads than free cores
     makes CPU splatting 10-50x slower."""
     inp = n.inputs
     camera, perception = inp["camera"], inp["perception"]
     sc = load_scene(ctx.input(n, "scene"))
     _, scores = load_centroid(ctx.input(n, "centroid"))
-    states = load_rollouts(ctx.input(n, "rollouts"))["states"].astype(np.float64)
     renderer = make_renderer(sc, render_camera(perception, camera), inp["render"], ctx.device)
     clipseg = None
     if perception.backend == "clipseg":  # onnx runs the images; torch only encodes the query
@@ -89,41 +96,25 @@ def _perceive_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
     backend = make_backend(perception, centroid_query(ctx.input(n, "centroid")), (camera.height, camera.width),
                            ctx.device, clipseg=clipseg, weights_digest=inp["weights_digest"])
     sim = torch.as_tensor(scores, dtype=torch.float32, device=str(getattr(renderer, "device", ctx.device)))
-    if len(states):
-        with torch_threads(ctx.threads):
-            images, semantic = perceive_sequences(backend, renderer, camera, states, sim)
-    else:
-        images = np.zeros((0, 0, 3, camera.height, camera.width), np.uint8)
-        semantic = np.zeros((0, 0, camera.height, camera.width), np.float32)
-    np.savez(tmp / "obs.npz", image=images, semantic=semantic.astype(np.float16))
-    return {"frames": int(images.shape[0] * images.shape[1] if images.ndim == 5 else 0)}
+    with torch_threads(ctx.threads):
+        return perceive_sequences(backend, renderer, camera, states, sim)
 
 
-PERCEIVE = Stage("perceive", "render + perceive", "1", "perception",
-                 "camera, render (without max_batch), perception (without rate_hz; CLIPSeg: weights and export content)",
-                 {"scene": "scene", "centroid": "centroid", "rollouts": "rollouts"}, _perceive_body, _perceive_slice)
-
-
-def perceive_node(scene: Node, centroid: Node, rollouts: Node, inputs: dict) -> Node:
-    """inputs: from `perceive_inputs` (computed once per plan: it fingerprints CLIPSeg weights)."""
-    return node(PERCEIVE, inputs, rollouts.label, scene=scene, centroid=centroid, rollouts=rollouts)
-
-
-# --- shard (per rollout batch) -------------------------------------------------------------------
 def _shard_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
-    """ids: {"scene": name, "query": text}; ids in the arrays are stable hashes of those names."""
+    """Render + perceive one rollout batch and write it as one Zarr part (`staging/part-000000`): the perceived
+    frames are stored once, compressed, in the shard. ids: {"scene": name, "query": text}; ids in the arrays are
+    stable hashes of those names; source: 0 for expert rollouts, k for DAgger round k."""
     ids, dataset = n.inputs["ids"], n.inputs["dataset"]
-    ro = load_rollouts(ctx.input(n, "rollouts"))
-    with np.load(ctx.input(n, "perceive") / "obs.npz") as z:
-        obs = {k: z[k] for k in z.files}
+    ro = load_rollouts(_rollouts_folder(ctx, n))
     r, t = ro["states"].shape[:2]
     if r == 0:
         return {"samples": 0}
+    images, semantic = _perceive(ctx, n, ro["states"].astype(np.float64))
     sid, qid = stable_id("scene", ids["scene"]), stable_id("query", ids["query"])
     rep = lambda a: np.repeat(np.asarray(a, np.int32), t)  # noqa: E731 - per-rollout id -> per-sample
     batch = {
-        "image": obs["image"].reshape(r * t, *obs["image"].shape[2:]),
-        "semantic": obs["semantic"].reshape(r * t, *obs["semantic"].shape[2:]),
+        "image": images.reshape(r * t, *images.shape[2:]),
+        "semantic": semantic.reshape(r * t, *semantic.shape[2:]),
         "state": ro["states"].reshape(r * t, -1),
         "action": ro["actions"].reshape(r * t, -1),
         "theta": np.repeat(ro["theta"], t, axis=0),
@@ -133,23 +124,41 @@ def _shard_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
         "tree_id": np.full(r * t, stable_id("tree", ids["scene"], ids["query"]), np.int32),
         "branch_id": rep(ro["branch_ids"]),
         "rollout_id": rep(ro["rollout_ids"]),
+        "source": np.full(r * t, n.inputs["source"], np.int32),
     }
     ShardWriter(tmp / "staging", dataset, n.inputs["action_low"], n.inputs["action_high"]).write(
         0, batch, scenes={sid: ids["scene"]}, queries={qid: ids["query"]})
-    return {"samples": r * t, "windows": r}
+    return {"samples": r * t, "windows": r, "frames": r * t}
 
 
 def _shard_slice(inputs: dict) -> dict:
-    return {"dataset": inputs["dataset"], "ids": inputs["ids"]}  # the action bounds are the drone's, checked only
+    """The perceive slice (`_perceive_slice`), the dataset layout and the target's names; the source only when it
+    is nonzero (a DAgger round), so expert shards keep one key whatever feeds DAgger. The action bounds are the
+    drone's, checked only; which stage wrote the rollouts is in the upstream key already."""
+    out = {**_perceive_slice(inputs), "dataset": inputs["dataset"], "ids": inputs["ids"]}
+    if inputs["source"]:
+        out["source"] = inputs["source"]
+    return out
 
 
-SHARD = Stage("shard", "shard write", "2", "perception", "dataset, the target's scene and query names",
-              {"rollouts": "rollouts", "perceive": "perceive"}, _shard_body, _shard_slice)
+SHARD = Stage("shard", "render + perceive + shard", "3", "perception",
+              "camera, render (without max_batch), perception (without rate_hz; CLIPSeg: weights and export content), "
+              "dataset, the target's scene and query names, source (a DAgger round; only when nonzero)",
+              {"scene": "scene", "centroid": "centroid", "rollouts": "rollouts"}, _shard_body, _shard_slice)
 # shard 2: parts record their action bounds (checked again by `singer verify`)
+# shard 3: renders + perceives itself (the perceive stage is folded in) and writes the `source` array
 
 
-def shard_node(rollouts: Node, perceive: Node, dataset: DatasetParams, scene: str, query: str,
-               action_low: list[float], action_high: list[float]) -> Node:
-    inputs = {"dataset": dataset, "ids": {"scene": scene, "query": query}, "action_low": list(action_low),
-              "action_high": list(action_high)}
-    return node(SHARD, inputs, rollouts.label, rollouts=rollouts, perceive=perceive)
+def shard_node(scene: Node, centroid: Node, rollouts: Node, perceive_in: dict, dataset: DatasetParams,
+               scene_name: str, query: str, action_low: list[float], action_high: list[float], source: int = 0,
+               label: str | None = None) -> Node:
+    """One shard of a rollout batch. perceive_in: from `perceive_inputs` (computed once per plan: it fingerprints
+    CLIPSeg weights); rollouts: any stage whose output folder holds `rollouts.npz` (`tasks.rollouts.load_rollouts`);
+    source: 0 for expert rollouts, k for DAgger round k."""
+    if int(source) < 0:
+        raise ValueError(f"shard source must be >= 0 (0 = expert, k = DAgger round k), got {source}")
+    inputs = {**perceive_in, "dataset": dataset, "ids": {"scene": scene_name, "query": query},
+              "action_low": list(action_low), "action_high": list(action_high), "source": int(source),
+              "rollouts_stage": rollouts.name}
+    return node(SHARD, inputs, rollouts.label if label is None else label, scene=scene, centroid=centroid,
+                rollouts=rollouts)

@@ -12,8 +12,10 @@ from singer_core.data.reader import SingerDataset, split_by_trajectory
 from singer_core.data.schema import (
     ARRAY_NAMES,
     ARRAYS,
+    EXPERT_SOURCE,
     ID_KEYS,
     SCHEMA_VERSION,
+    WINDOW_KEYS,
     DatasetError,
     DatasetParams,
     validate_batch,
@@ -26,8 +28,10 @@ _TORCH_NAMES = ("WindowDataset", "history_horizon_steps", "delta_steps_from_time
 __all__ = [
     "ARRAYS",
     "ARRAY_NAMES",
+    "EXPERT_SOURCE",
     "ID_KEYS",
     "SCHEMA_VERSION",
+    "WINDOW_KEYS",
     "DatasetError",
     "DatasetParams",
     "ShardWriter",

@@ -15,6 +15,7 @@ On-disk layout (one Zarr v3 group; N samples at `control_hz`, W = samples per wi
     <dataset>/theta/            [N, 2]       float32  mass kg, k_th
     <dataset>/t/                [N]          float32  s since rollout start
     <dataset>/{scene,query,tree,branch,rollout}_id/   [N] int32
+    <dataset>/source/           [N]          int32    0 = expert rollout, k = DAgger round k
     <dataset>/meta/chunk_ends/  [N / W]      int64    cumulative end index of each window
 
 Every array is chunked by one window along time (W samples) and sharded by `shard_windows` windows,
@@ -39,6 +40,7 @@ from singer_core.data.schema import (
     PART_FORMAT,
     SCHEMA_VERSION,
     SPECS,
+    WINDOW_KEYS,
     DatasetError,
     DatasetParams,
     array_sha256,
@@ -141,10 +143,10 @@ class SingerDataset:
         return {k: self.arrays[k][a:b] for k in keys}
 
     def window_ids(self) -> dict[str, np.ndarray]:
-        """Per-window ids: id key -> [num_windows] int32 (ids are constant inside a window)."""
+        """Per-window ids and source: key -> [num_windows] int32 (constant inside a window; see WINDOW_KEYS)."""
         if self._window_ids is None:
             starts = np.concatenate([[0], self.chunk_ends[:-1]])
-            self._window_ids = {k: np.asarray(self.arrays[k][...])[starts] for k in ID_KEYS}
+            self._window_ids = {k: np.asarray(self.arrays[k][...])[starts] for k in WINDOW_KEYS}
         return self._window_ids
 
     def load(self, keys: tuple[str, ...] = ARRAY_NAMES) -> dict[str, np.ndarray]:

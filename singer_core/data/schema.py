@@ -21,10 +21,12 @@ import numpy as np
 
 from singer_core.errors import ConfigError, SingerError
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: the per-sample `source` array (0 = expert rollout, k = DAgger round k)
 DATASET_FORMAT = "singer-dataset"
 PART_FORMAT = "singer-dataset-part"
 ID_KEYS = ("scene_id", "query_id", "tree_id", "branch_id", "rollout_id")
+WINDOW_KEYS = (*ID_KEYS, "source")  # constant inside a window (each window is one rollout of one source)
+EXPERT_SOURCE = 0  # `source` of expert rollouts; DAgger round k writes k
 
 
 class DatasetError(SingerError):
@@ -60,6 +62,7 @@ ARRAYS: tuple[ArraySpec, ...] = (
     ),
     ArraySpec("t", "float32", (), ("sample",), "seconds since rollout start"),
     *(ArraySpec(k, "int32", (), ("sample",), f"integer {k[:-3]} id of the sample") for k in ID_KEYS),
+    ArraySpec("source", "int32", (), ("sample",), "where the sample comes from: 0 = expert rollout, k = DAgger round k"),
 )
 ARRAY_NAMES = tuple(a.name for a in ARRAYS)
 SPECS = {a.name: a for a in ARRAYS}
@@ -139,10 +142,13 @@ def validate_batch(
 ) -> dict[str, np.ndarray]:
     """Check one batch of samples against the schema and return it as contiguous arrays of the schema dtypes.
 
-    batch: every name in `ARRAY_NAMES` -> [N, ...]; N a multiple of `params.steps`, each window one rollout
+    batch: every name in `ARRAY_NAMES` -> [N, ...]; N a multiple of `params.steps`, each window one rollout;
+        `source` may be left out: it then defaults to EXPERT_SOURCE (0) for every sample
     where: names the batch in error messages (e.g. "shard 3")
     action_low/high: [4] inclusive bounds on `action`, or None to skip the bounds check
     """
+    if "source" not in batch and "t" in batch:
+        batch = {**batch, "source": np.full(len(batch["t"]), EXPERT_SOURCE, np.int32)}
     missing = [k for k in ARRAY_NAMES if k not in batch]
     extra = [k for k in batch if k not in SPECS]
     if missing or extra:
@@ -184,8 +190,8 @@ def validate_batch(
 
 
 def _check_windows(arrays: dict[str, np.ndarray], w: int, where: str) -> None:
-    """Each window comes from one rollout (constant ids) and its time stamps increase."""
-    for k in ID_KEYS:
+    """Each window comes from one rollout (constant ids and source) and its time stamps increase."""
+    for k in WINDOW_KEYS:
         win = arrays[k].reshape(-1, w)
         bad = np.flatnonzero((win != win[:, :1]).any(axis=1))
         if bad.size:

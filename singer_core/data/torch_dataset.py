@@ -25,7 +25,7 @@ import torch
 from torch.utils.data import Dataset
 
 from singer_core.data.reader import SingerDataset
-from singer_core.data.schema import ARRAY_NAMES, ID_KEYS, DatasetError
+from singer_core.data.schema import ARRAY_NAMES, WINDOW_KEYS, DatasetError
 
 
 def history_horizon_steps(
@@ -137,7 +137,7 @@ class WindowDataset(Dataset):
             out[k] = torch.from_numpy(np.ascontiguousarray(block[idx - a]))
         out["window_index"] = torch.tensor(int(self.windows[w]))
         out["anchor_index"] = torch.tensor(int(self.anchors[i]))
-        for k in ID_KEYS:
+        for k in WINDOW_KEYS:  # per-window ids and source, as scalars
             out[k] = torch.tensor(int(self.window_ids[k][w]))
         return out
 

@@ -56,6 +56,7 @@ def make_batch(index: int, n_windows: int) -> dict[str, np.ndarray]:
         "tree_id": np.full(n, index),
         "branch_id": rollout // 4,
         "rollout_id": rollout,
+        "source": np.where(rollout % 2 == 1, index + 1, 0),  # odd rollouts: "DAgger round index+1"
     }
 
 
@@ -92,7 +93,7 @@ def test_round_trip_plain_zarr(dataset_path, expected):
     g = zarr.open_group(str(dataset_path), mode="r")
     n = sum(SHARD_WINDOWS) * STEPS
     for spec_name, dtype in [("image", "uint8"), ("semantic", "float16"), ("state", "float32"), ("t", "float32"),
-                             ("rollout_id", "int32"), ("action", "float32"), ("theta", "float32")]:
+                             ("rollout_id", "int32"), ("action", "float32"), ("theta", "float32"), ("source", "int32")]:
         a = g[spec_name]
         assert a.dtype == np.dtype(dtype)
         assert a.shape[0] == n
@@ -260,6 +261,8 @@ def test_split_by_trajectory_disjoint(dataset_path):
         (lambda b: b.update({k: v[:50] for k, v in b.items()}), "sample count 50 is not a positive multiple of"),
         (lambda b: b.update(t=b["t"][:-40]), "mismatched lengths"),
         (lambda b: b["rollout_id"].__setitem__(10, 99), "window 0 mixes rollout_id"),
+        (lambda b: b["source"].__setitem__(10, 7), "window 0 mixes source"),
+        (lambda b: b["source"].__setitem__(slice(0, 40), -1), r"source must be in 0\.\.2\^31-1"),
         (lambda b: b.update(image=b["image"].astype(np.float32)), "image must be uint8"),
         (lambda b: b.pop("theta"), r"missing \['theta'\]"),
     ],
@@ -270,6 +273,24 @@ def test_bad_batches_are_refused(tmp_path, mutate, match):
     with pytest.raises(DatasetError, match=match):
         ShardWriter(tmp_path, PARAMS, LOW, HIGH).write(0, batch, SCENES, QUERIES)
     assert not list_parts(tmp_path) and not [p for p in tmp_path.iterdir() if p.name.startswith(".tmp")]
+
+
+def test_source_round_trips_per_sample_and_per_window(dataset_path, expected, tmp_path):
+    """source: 0 = expert, k = DAgger round k; stored per sample, constant per window, read back per window and per
+    torch item; a writer that leaves it out writes expert samples (0)."""
+    from singer_core.data import WindowDataset
+
+    ds = SingerDataset.open(dataset_path)
+    src = ds["source"][...]
+    assert src.dtype == np.int32 and set(src.tolist()) == {0, 1, 3}  # shard 1 holds one even rollout
+    np.testing.assert_array_equal(src, expected["source"])
+    np.testing.assert_array_equal(ds.window_ids()["source"], expected["source"][::STEPS])
+    items = WindowDataset(ds)
+    assert [int(items[w]["source"]) for w in range(ds.num_windows)] == expected["source"][::STEPS].tolist()
+    batch = make_batch(0, 2)
+    del batch["source"]
+    part = ShardWriter(tmp_path, PARAMS, LOW, HIGH).write(0, batch, SCENES, QUERIES)
+    np.testing.assert_array_equal(zarr.open_group(str(part), mode="r")["source"][...], np.zeros(2 * STEPS, np.int32))
 
 
 def test_missing_id_text_is_refused(tmp_path):
@@ -319,7 +340,7 @@ def test_schema_version_and_corruption_are_detected(tmp_path):
     g.attrs["schema_version"] = 0
     with pytest.raises(DatasetError) as err:
         SingerDataset.open(path)
-    assert str(err.value) == f"dataset {path} has schema version 0, this code reads 1; regenerate it"
+    assert str(err.value) == f"dataset {path} has schema version 0, this code reads {SCHEMA_VERSION}; regenerate it"
 
 
 def test_params_validation_and_yaml():

@@ -55,7 +55,7 @@ def test_two_worker_processes_survive_a_worker_dying_mid_task_and_give_the_local
     probe = Path(__file__).with_name("dask_probe.py")  # a file path: workers need not find the tests package
     out = generate_flow(SMOKE + [f"paths.artifacts={art}", "runner=dask", "runner.workers=2", "runner.threads_per_worker=1",
                                  f"runner.dask.distributed.worker.preload=[tasks.catalog,'{probe}']"])
-    for stage in ("rollouts", "perceive", "shard", "dataset"):  # computed on the workers
+    for stage in ("rollouts", "shard", "dataset"):  # computed on the workers
         assert out["stages"][stage] == {"computed": ref["stages"][stage]["computed"], "cached": 0}, out["stages"]
     same_dataset(out, ref)
 
@@ -74,8 +74,7 @@ def test_attaches_to_an_existing_cluster_by_address(smoke_pipeline, tmp_path):
     from flows.pipeline import generate_flow
 
     ref_art, ref = smoke_pipeline
-    art = seeded(ref_art, tmp_path / "art", ("scene", "centroid", "tree", "trajectories", "rollouts", "perceive",
-                                             "shard"))
+    art = seeded(ref_art, tmp_path / "art", ("scene", "centroid", "tree", "trajectories", "rollouts", "shard"))
     log = tmp_path / "executions.jsonl"
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster, \
             Client(cluster) as client:

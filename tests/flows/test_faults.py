@@ -24,7 +24,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 SMOKE = ["experiment=smoke"]
-GENERATION = ("scene", "centroid", "tree", "trajectories", "rollouts", "perceive", "shard", "dataset")
+GENERATION = ("scene", "centroid", "tree", "trajectories", "rollouts", "shard", "dataset")
 LEARNING = ("train_history", "train_command", "onnx", "evaluate")
 
 

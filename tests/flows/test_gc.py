@@ -30,7 +30,7 @@ def test_gc_removes_only_unreferenced_outputs(smoke_pipeline, tmp_path, monkeypa
     ov = SMOKE + [f"paths.artifacts={art}"]
     plan = make_plan(load_config(ov))
     _orphan(art, "rollouts", "0" * 20)
-    _orphan(art, "perceive", "1" * 20, {"rollouts": "0" * 20})
+    _orphan(art, "perceive", "1" * 20, {"rollouts": "0" * 20})  # a stage that no longer exists (folded into shard)
 
     dry = collect(ov, [], dry_run=True)
     assert {st: d["outputs"] for st, d in dry["removed"].items()} == {"rollouts": 1, "perceive": 1}

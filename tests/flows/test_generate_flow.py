@@ -36,13 +36,13 @@ def test_cache_behaviour_across_config_changes(flow, tmp_path):
     change = SMOKE + art + ["randomization.position_noise=0.3"]
     predicted = {(r["stage"], r["key"]) for r in stage_status(load_config(change)) if r["state"] == "stale"}
     rnd = flow(change)
-    assert set(computed(rnd)) == {"rollouts", "perceive", "shard", "dataset"}
+    assert set(computed(rnd)) == {"rollouts", "shard", "dataset"}
     assert rnd["dataset_key"] != first["dataset_key"]
     # ... and `singer status` predicted exactly that set.
     from flows.plan import make_plan
 
     plan = make_plan(load_config(change))
-    downstream = {(n.name, n.key) for n in plan.generation() if n.name in {"rollouts", "perceive", "shard", "dataset"}}
+    downstream = {(n.name, n.key) for n in plan.generation() if n.name in {"rollouts", "shard", "dataset"}}
     later = {(n.name, n.key) for n in [*plan.learning, *plan.evaluation]}
     assert {st for st, _ in later} == {"train_history", "train_command", "onnx", "evaluate_split", "evaluate"}
     assert predicted == downstream | later  # training, export, each split and the report follow the new dataset

@@ -18,7 +18,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 SMOKE = ["experiment=smoke"]
-GENERATION = ("scene", "centroid", "tree", "trajectories", "rollouts", "perceive", "shard", "dataset")
+GENERATION = ("scene", "centroid", "tree", "trajectories", "rollouts", "shard", "dataset")
 
 
 def singer_env(**extra: str) -> dict[str, str]:

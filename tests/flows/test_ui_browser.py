@@ -149,7 +149,7 @@ def test_prefect_and_mlflow_uis_show_the_smoke_run(smoke_flow_run, tmp_path):
         assert "smoke" in parents and all(n in text for n in parents), (parents, text[:2000])
 
 
-GENERATION = ("scene", "centroid", "tree", "trajectories", "rollouts", "perceive", "shard", "dataset")
+GENERATION = ("scene", "centroid", "tree", "trajectories", "rollouts", "shard", "dataset")
 
 
 def test_two_runs_compare_in_mlflow_under_their_parents_and_prefect_opens_on_the_runs(smoke_pipeline, tmp_path):

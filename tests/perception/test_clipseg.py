@@ -12,12 +12,15 @@ import json
 import shutil
 from dataclasses import replace
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import torch
+import zarr
 from typer.testing import CliRunner
 
+from singer_core.data import DatasetParams, SingerDataset, finalize_dataset
 from singer_core.errors import ConfigError
 from singer_core.perception import RunningNormalizer, heatmap
 from singer_core.perception.clipseg import CLIPSegBackend, CLIPSegParams, check_weights, load_clipseg
@@ -28,8 +31,8 @@ from singer_core.perception.semantic_field import PerceptionParams, SemanticFiel
 from singer_core.render import RenderOutput, RenderParams, make_renderer
 from singer_core.render.camera import CameraParams
 from tasks import perception as S
-from tasks.stage import StageContext, node, run_stage
-from tasks.store import StageStore, stage_key
+from tasks.stage import Node, StageContext, run_stage
+from tasks.store import StageStore
 from tests.perception.test_factory import box_scene, rollout_states
 
 QUERY = "red chair"
@@ -257,52 +260,88 @@ def test_cli_export_writes_the_model_and_a_parity_report(weights, tmp_path):
     assert len(lines) == 1 and lines[0].startswith("error: perception.clipseg.weights") and "huggingface-cli download" in lines[0]
 
 
-# --- the factory's perceive stage ------------------------------------------------------------------------
+# --- the factory's shard stage (render + perceive + write) -----------------------------------------------
+DATASET = DatasetParams(control_hz=20.0, window_s=0.2, image_height=12, image_width=16, shard_windows=2,
+                        compression_level=3)
+LOW, HIGH = [0.0, -8.0, -8.0, -3.0], [1.0, 8.0, 8.0, 3.0]
+
+
+def upstream(name: str, key: str, label: str = "") -> SimpleNamespace:
+    """A stand-in upstream node with a chosen key: shard_node reads only its stage name, key and label."""
+    return SimpleNamespace(name=name, key=key, label=label)
+
+
+def shard(perceive_in: dict, source: int = 0, rollouts: str = "rollouts", keys=("sc", "ce", "ro")) -> Node:
+    sc, ce, ro = (upstream(n, k) for n, k in zip(("scene", "centroid", rollouts), keys))
+    return S.shard_node(sc, ce, ro, perceive_in, DATASET, "box", QUERY, LOW, HIGH, source=source)
+
+
 def test_stage_key_follows_backend_and_weights_content_not_paths(weights, tmp_path):
     cam, rp = CameraParams(16, 12, 80.0, 0.05, 50.0), RenderParams()
     sem = PerceptionParams("semantic_field", "max", 1e-6, 12.0)
-    key = lambda inputs: node(S.PERCEIVE, inputs, scene="scene", centroid="centroid", rollouts="rollouts").key  # noqa: E731
-    k_sem = key(S.perceive_inputs(cam, rp, sem, tmp_path))
-    # The semantic-field key is what it was before CLIPSeg existed: existing caches stay valid.
+    key = lambda inputs, **kw: shard(inputs, **kw).key  # noqa: E731
+    n_sem = shard(S.perceive_inputs(cam, rp, sem, tmp_path))
+    # The shard's slice holds the perceive slice the folded perceive stage had (the semantic field's as before
+    # CLIPSeg existed), the dataset layout and the names; the source only when nonzero.
     legacy = {"camera": cam, "render": {k: v for k, v in rp.__dict__.items() if k != "max_batch"},
               "perception": {"backend": "semantic_field", "normalizer": "max", "eps": 1e-6}}
-    assert k_sem == stage_key("perceive", S.PERCEIVE.version, legacy, {"scene": "scene", "centroid": "centroid",
-                                                                            "rollouts": "rollouts"})
+    assert n_sem.config == {**legacy, "dataset": DATASET, "ids": {"scene": "box", "query": QUERY}}
+    assert set(n_sem.upstream) == {"scene", "centroid", "rollouts"} and n_sem.key == key(n_sem.inputs)
+    assert shard(n_sem.inputs, source=2).config == {**n_sem.config, "source": 2}
     k_clip = key(S.perceive_inputs(cam, rp, params(weights), tmp_path))
     moved = tmp_path / "elsewhere"
     shutil.copytree(weights, moved)
     assert key(S.perceive_inputs(cam, rp, params(moved, batch_size=7), tmp_path)) == k_clip  # where and how big: not what
     other = write_checkpoint(tmp_path / "retrained", seed=1)
-    keys = {k_sem, k_clip, key(S.perceive_inputs(cam, rp, params(other), tmp_path)),
+    keys = {n_sem.key, k_clip, key(S.perceive_inputs(cam, rp, params(other), tmp_path)),
             key(S.perceive_inputs(cam, rp, params(weights, score="sigmoid"), tmp_path)),
-            key(S.perceive_inputs(cam, rp, params(weights, render_scale=3), tmp_path))}
-    assert len(keys) == 5
+            key(S.perceive_inputs(cam, rp, params(weights, render_scale=3), tmp_path)),
+            key(n_sem.inputs, source=1)}
+    assert len(keys) == 6
+    with pytest.raises(ValueError, match="source must be >= 0"):
+        shard(n_sem.inputs, source=-1)
 
 
-def test_perceive_stage_renders_rgb_for_clipseg_and_writes_policy_images(weights, model, tmp_path):
-    cam, rp = CameraParams(16, 12, 80.0, 0.05, 50.0), RenderParams()
-    p = params(weights)
-    assert (render_camera(p, cam).width, render_camera(p, cam).height) == (32, 24)
-    store, scene, states = StageStore(tmp_path), box_scene(), rollout_states(3, 4)
+def publish_upstream(store: StageStore, scene, states: np.ndarray, rollouts_stage: str = "rollouts") -> None:
+    """Scene, centroid and a rollout batch (rollouts.npz as `tasks.rollouts` writes it) under keys sc, ce, ro."""
+    r, t = states.shape[:2]
 
     def centroid(d: Path) -> dict:
-        np.save(d / "scores.npy", np.zeros(scene.num_gaussians, np.float32))
+        np.save(d / "scores.npy", (scene.object_ids == 1).astype(np.float32))
         (d / "centroid.json").write_text(json.dumps({"query": QUERY, "centroid": [2.0, 0.0, -1.0]}))
+        return {}
+
+    def rollouts(d: Path) -> dict:
+        np.savez(d / "rollouts.npz", states=states.astype(np.float32), actions=np.full((r, t, 4), 0.5, np.float32),
+                 theta=np.tile([[1.0, 1.2]], (r, 1)).astype(np.float32), t=np.arange(t, dtype=np.float32) / 20,
+                 branch_ids=np.arange(r, dtype=np.int32) // 2, rollout_ids=np.arange(r, dtype=np.int32),
+                 start_times=np.zeros(r))
         return {}
 
     store.publish("scene", "sc", lambda d: {"path": str(scene.save(d / "scene.npz"))})
     store.publish("centroid", "ce", centroid)
-    store.publish("rollouts", "ro", lambda d: np.savez(d / "rollouts.npz", states=states) or {})
+    store.publish(rollouts_stage, "ro", rollouts)
+
+
+def test_shard_stage_renders_rgb_for_clipseg_and_writes_policy_images(weights, model, tmp_path):
+    cam, rp = CameraParams(16, 12, 80.0, 0.05, 50.0), RenderParams()
+    p = params(weights)
+    assert (render_camera(p, cam).width, render_camera(p, cam).height) == (32, 24)
+    store, scene, states = StageStore(tmp_path), box_scene(), rollout_states(3, 4)
+    publish_upstream(store, scene, states)
     inputs = S.perceive_inputs(cam, rp, p, tmp_path)
-    rec = run_stage(node(S.PERCEIVE, inputs, scene="sc", centroid="ce", rollouts="ro"), StageContext(str(tmp_path)))
-    assert rec["summary"]["frames"] == 12 and rec["config"]["perception"]["clipseg"]["weights_digest"] == inputs["weights_digest"]
-    with np.load(store.path("perceive", rec["key"]) / "obs.npz") as z:
-        image, semantic = z["image"], z["semantic"]
-    assert image.shape == (3, 4, 3, 12, 16) and image.dtype == np.uint8 and semantic.shape == (3, 4, 12, 16)
+    rec = run_stage(shard(inputs), StageContext(str(tmp_path)))
+    assert rec["summary"]["samples"] == 12 and rec["config"]["perception"]["clipseg"]["weights_digest"] == inputs["weights_digest"]
+    assert not (store.path("shard", rec["key"]) / "obs.npz").exists()  # the frames live in the shard only
+    part = zarr.open_group(str(store.path("shard", rec["key"]) / "staging" / "part-000000"), mode="r")
+    image, semantic = part["image"][...].reshape(3, 4, 3, 12, 16), part["semantic"][...].reshape(3, 4, 12, 16)
+    assert image.dtype == np.uint8 and semantic.dtype == np.float16
+    np.testing.assert_array_equal(part["source"][...], np.zeros(12, np.int32))
+    np.testing.assert_array_equal(part["rollout_id"][...], np.repeat(np.arange(3), 4))
     # The same frames by hand: RGB at 32x24, CLIPSeg per frame, the normaliser running forward in each rollout.
     renderer = make_renderer(scene, render_camera(p, cam), rp, "cpu")
     backend = make_backend(p, QUERY, (12, 16), clipseg=model)
-    images, raw = perceive_sequences(backend, renderer, cam, states)
+    images, raw = perceive_sequences(backend, renderer, cam, states.astype(np.float32).astype(np.float64))
     np.testing.assert_allclose(semantic, raw.astype(np.float16), rtol=1e-3, atol=1e-3)
     assert np.array_equal(image, images)
     flat = states.reshape(-1, 10)
@@ -313,6 +352,24 @@ def test_perceive_stage_renders_rgb_for_clipseg_and_writes_policy_images(weights
         state, step, _ = backend.perceive(state, RenderOutput(rgb=frames_rgb.reshape(3, 4, 24, 32, 3)[:, k],
                                                               depth=frames_rgb[:3, ..., 0], alpha=frames_rgb[:3, ..., 0]))
         assert np.array_equal(step, images[:, k])
+
+
+def test_shard_reads_rollouts_of_any_stage_and_records_their_source(tmp_path):
+    """A DAgger round's rollouts (another stage writing rollouts.npz) become a shard with source = the round,
+    through the dataset reader and its per-window ids."""
+    cam, rp = CameraParams(16, 12, 80.0, 0.05, 50.0), RenderParams()
+    sem = PerceptionParams("semantic_field", "max", 1e-6, 12.0)
+    store, scene, states = StageStore(tmp_path), box_scene(), rollout_states(4, 4)
+    publish_upstream(store, scene, states, rollouts_stage="dagger_round")
+    n = shard(S.perceive_inputs(cam, rp, sem, tmp_path), source=3, rollouts="dagger_round")
+    rec = run_stage(n, StageContext(str(tmp_path)))
+    assert rec["summary"] == {"samples": 16, "windows": 4, "frames": 16} and rec["config"]["source"] == 3
+    staging = store.path("shard", n.key) / "staging"
+    ds = SingerDataset.open(finalize_dataset(staging, tmp_path / "ds.zarr", DATASET, expected_parts=1))
+    np.testing.assert_array_equal(ds["source"][...], np.full(16, 3, np.int32))
+    np.testing.assert_array_equal(ds.window_ids()["source"], np.full(4, 3, np.int32))
+    # What the field shows: the red chair is ahead of the first poses, so their semantic images are not blank.
+    assert float(ds["semantic"][...].astype(np.float32).max()) > 0.1
 
 
 def test_closed_loop_evaluation_perceives_with_clipseg_on_rgb(weights, model):
