@@ -151,6 +151,9 @@ def _launch(name: str, overrides: list[str] | None, show) -> None:
 
         temporary_prefect_server(cfg.paths.artifacts)  # none left behind if this process is killed (flows/env.py)
     show(flow(**kwargs))
+    from flows.progress import peak_rss_line
+
+    typer.echo(peak_rss_line())
 
 
 def all_done(cfg, select) -> bool:

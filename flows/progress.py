@@ -7,6 +7,7 @@ was computed (and in how long, with its throughput) or cached.
 
 from __future__ import annotations
 
+import resource
 import sys
 import time
 from collections import defaultdict
@@ -107,3 +108,12 @@ def _record(future) -> dict | None:
         return future.result()
     except Exception:  # noqa: BLE001 - a failed stage is reported by drain() after the loop
         return None
+
+
+def peak_rss_line() -> str:
+    """The run's peak resident memory: this process, and the largest of its finished child processes (Dask workers,
+    compilers), from getrusage. A figure to watch as the data grows: generation streams rollout batches into shards,
+    so it should not grow with the number of branches."""
+    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    return f"peak RSS: {own:,.0f} MiB this process, {kids:,.0f} MiB largest finished child process"

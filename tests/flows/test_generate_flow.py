@@ -66,3 +66,27 @@ def test_same_config_gives_identical_datasets(flow, tmp_path):
     for name in ("image", "state", "action", "theta", "semantic", "rollout_id"):
         assert np.array_equal(np.asarray(da[name][:]), np.asarray(db[name][:])), name
     assert not np.isnan(np.asarray(da["state"][:])).any()
+
+
+def test_generate_ends_with_the_stage_summaries_and_its_peak_memory(smoke_pipeline, tmp_path):
+    """`singer generate` prints the stage table, the dataset line, then its peak RSS (this process and children)."""
+    import os
+    import re
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    ref_art, _ = smoke_pipeline
+    for stage in ("scene", "centroid", "tree", "trajectories", "rollouts"):  # the shards and dataset are computed
+        shutil.copytree(ref_art / "cache" / stage, tmp_path / "cache" / stage)
+    root = Path(__file__).resolve().parents[2]
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    res = subprocess.run([sys.executable, "-m", "flows.cli", "generate", *SMOKE, "runner=inline",
+                          f"paths.artifacts={tmp_path}"], cwd=root, env=env, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    lines = res.stdout.strip().splitlines()
+    assert lines[0].split() == ["stage", "computed", "cached"] and any(ln.startswith("dataset: ") for ln in lines)
+    assert re.fullmatch(r"shard +[1-9]\d* +0", next(ln for ln in lines if ln.startswith("shard ")))
+    m = re.fullmatch(r"peak RSS: ([\d,]+) MiB this process, ([\d,]+) MiB largest finished child process", lines[-1])
+    assert m and 100 < int(m.group(1).replace(",", "")) < 64_000, lines[-1]
