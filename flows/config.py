@@ -18,24 +18,20 @@ from hydra.errors import HydraException
 from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from singer_core.control.baseline import BaselineParams
-from singer_core.control.mpc import MPCParams
-from singer_core.control.tree_expert import TreeExpertParams
+from singer_core.control.params import BaselineParams, MPCParams, TreeExpertParams
 from singer_core.data.schema import DatasetParams
-from singer_core.dynamics import DroneParams
+from singer_core.dynamics.params import DroneParams
 from singer_core.errors import ConfigError
-from singer_core.evaluation.closed_loop import EvalParams
+from singer_core.evaluation.params import EvalParams
 from singer_core.perception.params import PerceptionParams
-from singer_core.planning.rrt_star import RRTStarParams
-from singer_core.planning.trajectory import TrajectoryParams
+from singer_core.planning.params import RRTStarParams, TrajectoryParams
 from singer_core.policy.runtime import RuntimeParams
 from singer_core.policy.train import TrainParams
 from singer_core.render.camera import CameraParams
 from singer_core.render.params import RenderParams
 from singer_core.scene.spec import SceneParams
-from singer_core.semantics.field import SemanticsParams
-from singer_core.sim.rollouts import RandomizationParams
-from singer_core.sim.simulator import SimParams
+from singer_core.semantics.params import SemanticsParams
+from singer_core.sim.params import RandomizationParams, SimParams
 
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
 

@@ -3,33 +3,11 @@ expert that flies it along the RRT* tree from any state (evaluation's `expert`, 
 
 from __future__ import annotations
 
-from singer_core.control.baseline import BaselineController, BaselineParams, BaselineState, target_mask
-from singer_core.control.mpc import MPCError, MPCExpert, MPCParams, MPCState, SolveInfo, TrackResult, track
-from singer_core.control.tree_expert import (
-    ExpertMap,
-    RelabelResult,
-    TreeExpert,
-    TreeExpertError,
-    TreeExpertParams,
-    TreeExpertState,
-)
+from singer_core.lazy import lazy_exports
 
-__all__ = [
-    "BaselineController",
-    "BaselineParams",
-    "BaselineState",
-    "ExpertMap",
-    "MPCError",
-    "MPCExpert",
-    "MPCParams",
-    "MPCState",
-    "RelabelResult",
-    "SolveInfo",
-    "TrackResult",
-    "TreeExpert",
-    "TreeExpertError",
-    "TreeExpertParams",
-    "TreeExpertState",
-    "target_mask",
-    "track",
-]
+__all__, __getattr__, __dir__ = lazy_exports(__name__, {
+    "params": ("BaselineParams", "MPCParams", "TreeExpertParams"),
+    "baseline": ("BaselineController", "BaselineState", "target_mask"),
+    "mpc": ("MPCError", "MPCExpert", "MPCState", "SolveInfo", "TrackResult", "track"),
+    "tree_expert": ("ExpertMap", "RelabelResult", "TreeExpert", "TreeExpertError", "TreeExpertState"),
+})

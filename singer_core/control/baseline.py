@@ -33,72 +33,14 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
+from singer_core.control.params import BaselineParams
 from singer_core.dynamics import DroneParams
-from singer_core.errors import ConfigError, SingerError
+from singer_core.errors import SingerError
 from singer_core.geometry import quat_to_euler
 from singer_core.perception import NormalizerState, RunningNormalizer
 from singer_core.render.camera import CameraParams
 
 __all__ = ["BaselineController", "BaselineParams", "BaselineState", "target_mask"]
-
-
-@dataclass(frozen=True)
-class BaselineParams:
-    """Gains and thresholds of the semantic-servoing baseline (config group `baseline`).
-
-    mask_threshold: normalised score (running max = 1) a pixel needs to belong to the target
-    min_mask_pixels: a mask smaller than this counts as "target not seen"
-    stop_fraction: hover (latched) once the target mask covers this fraction of the image
-    forward_speed: m/s flown towards a centred target
-    align_deg: the forward speed fades linearly to 0 as |bearing| grows to this (deg)
-    yaw_kp: 1/s, yaw rate per rad of bearing; yaw_kd: s, yaw rate per rad/s of bearing change
-    yaw_rate_max: rad/s, bound on the commanded yaw rate (also bounded by drone.omega_max)
-    search_yaw_rate: rad/s, turn rate towards the last bearing while no target is seen
-    velocity_kp: 1/s, forward acceleration per m/s of speed error; lateral_kp: the same sideways
-    max_tilt_deg: bound on the commanded roll and pitch
-    attitude_kp: 1/s, roll/pitch rate per rad of attitude error
-    altitude_kp: 1/s², altitude_kd: 1/s, altitude_ki: 1/s³ gains of the altitude PID (m/s² per m)
-    altitude_i_max: m s, bound on the altitude error integral (anti-windup)
-    thrust_tau_s: s, time constant of the k_th/m (hover thrust) estimate; 0 disables it (nominal k_th/m)
-    """
-
-    mask_threshold: float = 0.8
-    min_mask_pixels: int = 1
-    stop_fraction: float = 0.06
-    forward_speed: float = 1.0
-    align_deg: float = 30.0
-    yaw_kp: float = 2.0
-    yaw_kd: float = 0.1
-    yaw_rate_max: float = 1.5
-    search_yaw_rate: float = 0.6
-    velocity_kp: float = 1.5
-    lateral_kp: float = 1.5
-    max_tilt_deg: float = 15.0
-    attitude_kp: float = 8.0
-    altitude_kp: float = 4.0
-    altitude_kd: float = 3.0
-    altitude_ki: float = 1.0
-    altitude_i_max: float = 2.0
-    thrust_tau_s: float = 0.1
-
-    def __post_init__(self) -> None:
-        if not 0.0 < self.mask_threshold < 1.0:
-            raise ConfigError(f"baseline.mask_threshold must be in (0, 1), got {self.mask_threshold}")
-        if self.min_mask_pixels < 1:
-            raise ConfigError(f"baseline.min_mask_pixels must be >= 1, got {self.min_mask_pixels}")
-        if not 0.0 < self.stop_fraction <= 1.0:
-            raise ConfigError(f"baseline.stop_fraction must be in (0, 1], got {self.stop_fraction}")
-        if not 0.0 < self.align_deg <= 90.0:
-            raise ConfigError(f"baseline.align_deg must be in (0, 90], got {self.align_deg}")
-        if not 0.0 < self.max_tilt_deg < 60.0:
-            raise ConfigError(f"baseline.max_tilt_deg must be in (0, 60), got {self.max_tilt_deg}")
-        for key in ("forward_speed", "yaw_kp", "yaw_kd", "search_yaw_rate", "velocity_kp", "lateral_kp",
-                    "altitude_kd", "altitude_ki", "thrust_tau_s"):
-            if not (math.isfinite(getattr(self, key)) and getattr(self, key) >= 0.0):
-                raise ConfigError(f"baseline.{key} must be a finite number >= 0, got {getattr(self, key)}")
-        for key in ("yaw_rate_max", "attitude_kp", "altitude_kp", "altitude_i_max"):
-            if not (math.isfinite(getattr(self, key)) and getattr(self, key) > 0.0):
-                raise ConfigError(f"baseline.{key} must be a finite number > 0, got {getattr(self, key)}")
 
 
 @dataclass(frozen=True)

@@ -37,14 +37,13 @@ from typing import NamedTuple
 import casadi as ca
 import numpy as np
 
+from singer_core.control.params import MPCParams
 from singer_core.dynamics.quadrotor import INPUT_DIM, STATE_DIM, THETA_DIM, DroneParams, casadi_step_function, step
-from singer_core.errors import ConfigError, SingerError
+from singer_core.errors import SingerError
 
 __all__ = ["MPCError", "MPCExpert", "MPCParams", "MPCState", "SolveInfo", "TrackResult", "track"]
 
 Array = np.ndarray
-SOLVERS = ("sqp_hpipm", "ipopt")
-QP_MODES = ("speed_abs", "speed", "balance", "robust")
 STAGE = INPUT_DIM + STATE_DIM  # one stage of w: (u_k, x_k+1)
 # CasADi's HPIPM interface boxes every variable and replaces infinite bounds by this value. Its
 # default (1e8) makes HPIPM's relative stopping test stall on cold QPs; SQP steps of the state are
@@ -54,96 +53,6 @@ _HPIPM_INF = 1e3
 
 class MPCError(SingerError):
     """The MPC cannot be built or called as configured (shapes, code generation)."""
-
-
-@dataclass(frozen=True)
-class MPCParams:
-    """Tracking MPC (config group `expert`, option `mpc`).
-
-    horizon_s: s, prediction horizon; horizon_s x drone.control_hz steps of drone.dt
-    model_substeps: RK4 substeps per control period inside the prediction model
-    w_position, w_velocity: [3] weights on world-frame errors (per m², per (m/s)²)
-    w_attitude: [3] weights on the vector part of q_ref^-1 (x) q (≈ half-angle errors)
-    w_input: [4] weights on u - u_ref (normalised thrust, body rates); must be > 0
-    terminal_factor: multiplier of the state weights at the last stage
-    solver: sqp_hpipm (fast path) | ipopt (reference)
-    sqp_iter: Gauss-Newton iterations per warm-started solve (1 = real-time iteration)
-    sqp_cold_iter: iterations for a solve without a warm start (the first one, or after a reset)
-    sqp_step_tol: stop iterating once the step's infinity norm falls below this
-    sqp_require_convergence: count a solve whose last step is above sqp_step_tol as failed
-    qp_mode: HPIPM mode: speed_abs | speed | balance | robust; qp_max_iter: HPIPM iteration cap
-    ipopt_max_iter, ipopt_tol, ipopt_mu_init: IPOPT iteration cap, tolerance, initial barrier
-    codegen: compile the QP-data function to C (gcc) and load it; off uses CasADi's virtual machine
-    codegen_flags: compiler flags, e.g. ["-O1"]; compiler: compiler executable
-    cache_dir: directory for compiled libraries (keyed by a source hash); empty = the temp dir
-    max_tracking_error: m; a rollout that strays farther than this from its reference is
-        discarded as diverged (never written to the dataset)
-    """
-
-    horizon_s: float
-    model_substeps: int
-    w_position: list[float]
-    w_velocity: list[float]
-    w_attitude: list[float]
-    w_input: list[float]
-    terminal_factor: float
-    solver: str
-    sqp_iter: int
-    sqp_cold_iter: int
-    sqp_step_tol: float
-    sqp_require_convergence: bool
-    qp_mode: str
-    qp_max_iter: int
-    ipopt_max_iter: int
-    ipopt_tol: float
-    ipopt_mu_init: float
-    codegen: bool
-    codegen_flags: list[str]
-    compiler: str
-    cache_dir: str
-    max_tracking_error: float
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.horizon_s) and self.horizon_s > 0):
-            raise ConfigError(f"expert.horizon_s must be a finite number > 0 (s), got {self.horizon_s}")
-        for key, n, strict in (
-            ("w_position", 3, False),
-            ("w_velocity", 3, False),
-            ("w_attitude", 3, False),
-            ("w_input", 4, True),
-        ):
-            w = list(getattr(self, key))
-            if len(w) != n or not all(math.isfinite(v) and (v > 0 if strict else v >= 0) for v in w):
-                raise ConfigError(f"expert.{key} must be {n} finite weights {'> 0' if strict else '>= 0'}, got {w}")
-        if not (math.isfinite(self.terminal_factor) and self.terminal_factor > 0):
-            raise ConfigError(f"expert.terminal_factor must be > 0, got {self.terminal_factor}")
-        if self.solver not in SOLVERS:
-            raise ConfigError(f"expert.solver must be one of {list(SOLVERS)}, got '{self.solver}'")
-        if self.qp_mode not in QP_MODES:
-            raise ConfigError(f"expert.qp_mode must be one of {list(QP_MODES)}, got '{self.qp_mode}'")
-        for key in ("model_substeps",):
-            if getattr(self, key) < 1:
-                raise ConfigError(f"expert.{key} must be >= 1, got {getattr(self, key)}")
-        for key in ("sqp_iter", "sqp_cold_iter", "qp_max_iter", "ipopt_max_iter"):
-            if getattr(self, key) < 0:
-                raise ConfigError(f"expert.{key} must be >= 0, got {getattr(self, key)}")
-        for key in ("sqp_step_tol", "ipopt_tol", "ipopt_mu_init"):
-            if not (math.isfinite(getattr(self, key)) and getattr(self, key) > 0):
-                raise ConfigError(f"expert.{key} must be a finite number > 0, got {getattr(self, key)}")
-        if not (math.isfinite(self.max_tracking_error) and self.max_tracking_error > 0):
-            raise ConfigError(f"expert.max_tracking_error must be > 0 (m), got {self.max_tracking_error}")
-        if self.codegen and not self.compiler:
-            raise ConfigError("expert.compiler must name a C compiler when expert.codegen is true (e.g. gcc)")
-
-    def horizon_steps(self, drone: DroneParams) -> int:
-        """N = horizon_s x control_hz, which must be a whole number of control periods."""
-        n = self.horizon_s * drone.control_hz
-        if abs(n - round(n)) > 1e-6 or round(n) < 1:
-            raise ConfigError(
-                f"expert.horizon_s={self.horizon_s} s is not a whole number of control periods at "
-                f"drone.control_hz={drone.control_hz}; use a multiple of {drone.dt} s"
-            )
-        return int(round(n))
 
 
 @dataclass(frozen=True)

@@ -28,14 +28,14 @@ hover where the drone is; fallbacks are counted.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from singer_core.control.mpc import MPCExpert, MPCState, SolveInfo
-from singer_core.errors import ConfigError, SingerError
+from singer_core.control.params import TreeExpertParams
+from singer_core.errors import SingerError
 from singer_core.planning.branches import dedup_waypoints
 from singer_core.planning.rrt_star import Tree
 from singer_core.planning.trajectory import Trajectory, TrajectoryError, TrajectoryParams, hold_trajectory, shape_trajectory
@@ -47,49 +47,6 @@ Array = np.ndarray
 
 class TreeExpertError(SingerError):
     """The tree expert was called with inputs it cannot use (shapes, an empty scene)."""
-
-
-@dataclass(frozen=True)
-class TreeExpertParams:
-    """How the expert finds its way along the tree (config conf/expert/tree_expert.yaml).
-
-    candidates: nearest tree nodes considered from the drone's position
-    link_clearance: m, a candidate counts as reachable if the straight segment drone->node keeps this
-        far from every solid Gaussian (drone radius plus a margin)
-    link_check: m, sample spacing along that segment
-    waypoint_tolerance: m, consecutive waypoints of the drone-prefixed branch closer than this are merged
-    hold_radius: m, within this of the root the reference is a hover at the root
-    replan_period_s: s, closed loop re-plans at least this often (0: only on tracking error)
-    replan_error: m, closed loop re-plans when the drone is farther than this from its reference
-    lead_time_s: s; the lead point p + v lead_time_s: where a moving drone will be this much later flying
-        straight on (used when that segment is free and at least waypoint_tolerance long)
-    lead_speed_ratio: when the reference joining the tree straight from the drone would start slower than
-        this fraction of the drone's speed (a turn too tight for that speed), the one through the lead point
-        and the node nearest it is tried, and the faster start kept (0: never)
-    """
-
-    candidates: int = 8
-    link_clearance: float = 0.3
-    link_check: float = 0.1
-    waypoint_tolerance: float = 0.25
-    hold_radius: float = 0.2
-    replan_period_s: float = 1.0
-    replan_error: float = 0.5
-    lead_time_s: float = 0.4
-    lead_speed_ratio: float = 0.8
-
-    def __post_init__(self) -> None:
-        if self.candidates < 1:
-            raise ConfigError(f"tree_expert.candidates must be >= 1, got {self.candidates}")
-        for key in ("link_clearance", "waypoint_tolerance", "hold_radius", "replan_period_s", "lead_time_s",
-                    "lead_speed_ratio"):
-            v = getattr(self, key)
-            if not (math.isfinite(v) and v >= 0):
-                raise ConfigError(f"tree_expert.{key} must be a finite number >= 0, got {v}")
-        for key in ("link_check", "replan_error"):
-            v = getattr(self, key)
-            if not (math.isfinite(v) and v > 0):
-                raise ConfigError(f"tree_expert.{key} must be a finite number > 0, got {v}")
 
 
 @dataclass(frozen=True)

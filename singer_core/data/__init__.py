@@ -1,51 +1,17 @@
 """Zarr dataset of expert demonstrations: schema, atomic shard writer, reader, PyTorch dataset.
 
-`WindowDataset` and its helpers live in `singer_core.data.torch_dataset` and are loaded on first use,
-so writing or reading data does not import torch.
+Every name loads its submodule on first use (`singer_core.lazy`): `DatasetParams` comes without Zarr,
+and `WindowDataset` (`torch_dataset`) is the only one that imports torch.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from singer_core.lazy import lazy_exports
 
-from singer_core.data.reader import SingerDataset, split_by_trajectory
-from singer_core.data.schema import (
-    ARRAY_NAMES,
-    ARRAYS,
-    ID_KEYS,
-    SCHEMA_VERSION,
-    DatasetError,
-    DatasetParams,
-    validate_batch,
-)
-from singer_core.data.verify import VerifyReport, content_digest, verify_dataset
-from singer_core.data.writer import ShardWriter, finalize_dataset, list_parts
-
-_TORCH_NAMES = ("WindowDataset", "history_horizon_steps", "delta_steps_from_timestamps")
-
-__all__ = [
-    "ARRAYS",
-    "ARRAY_NAMES",
-    "ID_KEYS",
-    "SCHEMA_VERSION",
-    "DatasetError",
-    "DatasetParams",
-    "ShardWriter",
-    "VerifyReport",
-    "SingerDataset",
-    "content_digest",
-    "finalize_dataset",
-    "list_parts",
-    "split_by_trajectory",
-    "validate_batch",
-    "verify_dataset",
-    *_TORCH_NAMES,
-]
-
-
-def __getattr__(name: str) -> Any:
-    if name in _TORCH_NAMES:
-        from singer_core.data import torch_dataset
-
-        return getattr(torch_dataset, name)
-    raise AttributeError(f"module 'singer_core.data' has no attribute {name!r}")
+__all__, __getattr__, __dir__ = lazy_exports(__name__, {
+    "reader": ("SingerDataset", "split_by_trajectory"),
+    "schema": ("ARRAY_NAMES", "ARRAYS", "ID_KEYS", "SCHEMA_VERSION", "DatasetError", "DatasetParams", "validate_batch"),
+    "verify": ("VerifyReport", "content_digest", "verify_dataset"),
+    "writer": ("ShardWriter", "finalize_dataset", "list_parts"),
+    "torch_dataset": ("WindowDataset", "history_horizon_steps", "delta_steps_from_timestamps"),
+})

@@ -7,7 +7,7 @@ pulls in transformers only when it is used.
 
 from __future__ import annotations
 
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -19,7 +19,9 @@ from singer_core.perception.colormap import (
     turbo,
     turbo_lut,
 )
-from singer_core.render.base import RenderOutput
+
+if TYPE_CHECKING:
+    from singer_core.render.base import RenderOutput  # torch: only for the annotations
 
 
 class PerceptionBackend(Protocol):

@@ -1,19 +1,12 @@
 """Planning: the time-inverted RRT* expert tree, branch extraction and trajectory shaping."""
 
-from singer_core.planning.branches import all_branches, extract_branches
-from singer_core.planning.rrt_star import BranchParams, PlanningError, RRTStar, RRTStarParams, Tree
-from singer_core.planning.trajectory import Trajectory, TrajectoryError, TrajectoryParams, shape_trajectory
+from __future__ import annotations
 
-__all__ = [
-    "BranchParams",
-    "PlanningError",
-    "RRTStar",
-    "RRTStarParams",
-    "Trajectory",
-    "TrajectoryError",
-    "TrajectoryParams",
-    "Tree",
-    "all_branches",
-    "extract_branches",
-    "shape_trajectory",
-]
+from singer_core.lazy import lazy_exports
+
+__all__, __getattr__, __dir__ = lazy_exports(__name__, {
+    "params": ("BranchParams", "RRTStarParams", "TrajectoryParams"),
+    "branches": ("all_branches", "extract_branches"),
+    "rrt_star": ("PlanningError", "RRTStar", "Tree"),
+    "trajectory": ("Trajectory", "TrajectoryError", "shape_trajectory"),
+})

@@ -25,8 +25,9 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from singer_core.dynamics.quadrotor import DroneParams
-from singer_core.errors import ConfigError, SingerError
+from singer_core.errors import SingerError
 from singer_core.geometry import quat_conj, quat_from_rotmat, quat_mul
+from singer_core.planning.params import TrajectoryParams
 
 __all__ = ["Trajectory", "TrajectoryError", "TrajectoryParams", "hold_trajectory", "shape_trajectory"]
 
@@ -35,52 +36,6 @@ Array = np.ndarray
 
 class TrajectoryError(SingerError):
     """A waypoint path cannot be turned into a feasible trajectory."""
-
-
-@dataclass(frozen=True)
-class TrajectoryParams:
-    """Time scaling and yaw shaping of a branch (config group `trajectory`).
-
-    v_max: m/s, speed bound along the path
-    a_max: m/s², bound on the total acceleration magnitude (tangential and centripetal)
-    yaw_blend_start, yaw_blend_end: fractions of arc length in [0, 1]; yaw follows the path tangent
-        before the start, looks at the centroid after the end, and blends smoothly in between
-    smoothing_s: s, width of the Hann kernel that smooths the speed profile in time (limits jerk)
-    arc_step: m, arc-length grid spacing used for curvature and the speed profile
-    rate_margin: fraction of drone.omega_max the reference body rates may use (the MPC keeps the rest)
-    clearance_margin: m beyond the drone radius a shaped trajectory must keep from solid Gaussians;
-        the spline can cut corners the tree's straight edges avoid, so shaped branches are re-checked
-    a_stop: m/s², the gentler deceleration of the final stop at the goal: speed is capped at
-        sqrt(2 a_stop (remaining arc length)), so the arrival brakes over v_max²/(2 a_stop) metres and the
-        approach shows slow flight at the distances it starts from; 0 (the default) brakes at a_max
-    """
-
-    v_max: float
-    a_max: float
-    yaw_blend_start: float
-    yaw_blend_end: float
-    smoothing_s: float
-    arc_step: float
-    rate_margin: float
-    clearance_margin: float = 0.05
-    a_stop: float = 0.0
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.clearance_margin) and self.clearance_margin >= 0):
-            raise ConfigError(f"trajectory.clearance_margin must be >= 0 (m), got {self.clearance_margin}")
-        for key in ("v_max", "a_max", "smoothing_s", "arc_step"):
-            value = getattr(self, key)
-            if not (math.isfinite(value) and value > 0):
-                raise ConfigError(f"trajectory.{key} must be a finite number > 0, got {value}")
-        if not 0.0 <= self.yaw_blend_start <= self.yaw_blend_end <= 1.0:
-            raise ConfigError(
-                "trajectory.yaw_blend_start and trajectory.yaw_blend_end must satisfy 0 <= start <= end <= 1, "
-                f"got {self.yaw_blend_start}, {self.yaw_blend_end}"
-            )
-        if not 0.0 < self.rate_margin <= 1.0:
-            raise ConfigError(f"trajectory.rate_margin must be in (0, 1], got {self.rate_margin}")
-        if not (math.isfinite(self.a_stop) and 0 <= self.a_stop <= self.a_max):
-            raise ConfigError(f"trajectory.a_stop must be in [0, a_max={self.a_max}] m/s² (0: a_max), got {self.a_stop}")
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,11 @@
 """Simulator loop: dynamics + render + collision + metrics."""
 
-from singer_core.sim.simulator import SimParams, SimState, Simulator, StepInfo
-from singer_core.sim.views import find_viewpoint, look_at_pose
+from __future__ import annotations
 
-__all__ = ["SimParams", "SimState", "Simulator", "StepInfo", "find_viewpoint", "look_at_pose"]
+from singer_core.lazy import lazy_exports
+
+__all__, __getattr__, __dir__ = lazy_exports(__name__, {
+    "params": ("SimParams",),
+    "simulator": ("SimState", "Simulator", "StepInfo"),
+    "views": ("find_viewpoint", "look_at_pose"),
+})

@@ -13,27 +13,11 @@ import torch
 from scipy.spatial import cKDTree
 
 from singer_core.dynamics import DroneParams, clip_input, rk4_step
-from singer_core.errors import ConfigError, SingerError
+from singer_core.errors import SingerError
 from singer_core.render.base import Renderer, RenderOutput
 from singer_core.render.camera import CameraParams
 from singer_core.scene.gaussian_scene import GaussianScene
-
-
-@dataclass(frozen=True)
-class SimParams:
-    """collision_min_opacity: Gaussians at least this opaque are solid (collision checks).
-    goal_radius: metres from the target centroid that count as "reached" (the paper's goal region).
-    near_radius: metres for "sub-metre proximity"."""
-
-    collision_min_opacity: float
-    goal_radius: float
-    near_radius: float
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.collision_min_opacity <= 1.0:
-            raise ConfigError(f"sim.collision_min_opacity must be in [0, 1], got {self.collision_min_opacity}")
-        if self.goal_radius <= 0 or self.near_radius <= 0:
-            raise ConfigError(f"sim.goal_radius and sim.near_radius must be > 0, got {self.goal_radius}, {self.near_radius}")
+from singer_core.sim.params import SimParams
 
 
 @dataclass
