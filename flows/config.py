@@ -25,8 +25,7 @@ from singer_core.errors import ConfigError
 from singer_core.evaluation.params import EvalParams
 from singer_core.perception.params import PerceptionParams
 from singer_core.planning.params import RRTStarParams, TrajectoryParams
-from singer_core.policy.runtime import RuntimeParams
-from singer_core.policy.train import TrainParams
+from singer_core.policy.params import RuntimeParams, TrainParams
 from singer_core.render.camera import CameraParams
 from singer_core.render.params import RenderParams
 from singer_core.scene.spec import SceneParams

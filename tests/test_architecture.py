@@ -5,6 +5,9 @@ config library, no private name crosses a package boundary, and the docs' stage 
 from __future__ import annotations
 
 import ast
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -24,11 +27,15 @@ def _modules() -> dict[str, Path]:
 
 
 def _imports(name: str, path: Path) -> list[tuple[str, list[str], int]]:
-    """(imported module, names taken from it, line) for every import anywhere in the file (lazy ones included)."""
+    """(imported module, names taken from it, line) for every import anywhere in the file (lazy ones included,
+    and a package's `lazy_exports(__name__, {submodule: names})` table: an import of each submodule)."""
     out = []
     is_pkg = path.name == "__init__.py"
     for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
-        if isinstance(node, ast.Import):
+        if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "lazy_exports" and len(node.args) == 2 \
+                and isinstance(node.args[1], ast.Dict):
+            out += [(f"{name}.{k.value}", [], node.lineno) for k in node.args[1].keys if isinstance(k, ast.Constant)]
+        elif isinstance(node, ast.Import):
             out += [(a.name, [], node.lineno) for a in node.names]
         elif isinstance(node, ast.ImportFrom):
             if node.level:
@@ -123,6 +130,28 @@ def test_core_imports_no_orchestration_or_config_library():
     bad = [f"{p.relative_to(ROOT)}:{line} imports {mod}" for m, p in _modules().items() if m.startswith("singer_core")
            for mod, _, line in _imports(m, p) if mod.split(".")[0] in FORBIDDEN_IN_CORE]
     assert bad == []
+
+
+def test_lazy_package_tables_are_imports():
+    """A package whose names load on first use (singer_core.lazy) still has arrows to its submodules."""
+    edges, _ = _graph()
+    assert {"singer_core.control.mpc", "singer_core.control.params"} <= edges["singer_core.control"]
+
+
+def _loaded_by(statement: str) -> set[str]:
+    """Top-level packages a fresh interpreter has loaded after `statement` (PYTHONPATH: this checkout)."""
+    code = f"import sys; {statement}; print(' '.join(sorted({{m.split('.')[0] for m in sys.modules}})))"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120, check=True)
+    return set(done.stdout.split())
+
+
+HEAVY = {"torch", "casadi", "numba", "transformers", "onnxruntime", "cv2", "prefect", "mlflow"}
+
+
+def test_composing_the_config_imports_no_heavy_library():
+    """`singer status` composes the config in every command: the Params modules keep torch, CasADi & co. out."""
+    assert HEAVY & _loaded_by("from flows.config import load_config") == set()
 
 
 def test_the_checker_sees_a_circle_and_an_upward_arrow():

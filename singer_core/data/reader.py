@@ -39,13 +39,12 @@ from singer_core.data.schema import (
     PART_FORMAT,
     SCHEMA_VERSION,
     SPECS,
+    SPLIT_LEVELS,
     DatasetError,
     DatasetParams,
     array_sha256,
 )
 from singer_core.errors import SingerError
-
-SPLIT_LEVELS = ("scene", "query", "tree", "branch", "rollout")
 
 
 class SingerDataset:

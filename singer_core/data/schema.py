@@ -25,6 +25,7 @@ SCHEMA_VERSION = 1
 DATASET_FORMAT = "singer-dataset"
 PART_FORMAT = "singer-dataset-part"
 ID_KEYS = ("scene_id", "query_id", "tree_id", "branch_id", "rollout_id")
+SPLIT_LEVELS = ("scene", "query", "tree", "branch", "rollout")  # what one trajectory is for a train/val split
 
 
 class DatasetError(SingerError):

@@ -1,73 +1,22 @@
 """SV-Net policy: modules, the shared feature builder, two-stage training, ONNX export, on-board runtime.
 
-`svnet` and `features` need only torch/numpy; `export` imports onnx/onnxruntime when called.
+`svnet` and `features` need only torch/numpy; `export` imports onnx/onnxruntime when called; `params` (the
+config dataclasses) needs neither. Every name loads its submodule on first use (`singer_core.lazy`).
 """
 
 from __future__ import annotations
 
-from singer_core.policy.export import ExportError, OnnxReport, export_onnx, onnx_parity_and_latency, onnx_session
-from singer_core.policy.features import (
-    ONBOARD_COLUMNS,
-    ONBOARD_DIM,
-    STEP_COLUMNS,
-    STEP_FEATURES,
-    FeatureError,
-    PolicyInputs,
-    WindowBatches,
-    collate_items,
-    history_delta_steps,
-    history_dim,
-    history_features,
-    inputs_from_items,
-    onboard_from_state,
-    policy_inputs,
-)
-from singer_core.policy.runtime import PolicyRuntime, PolicyRuntimeError, RuntimeParams, RuntimeState
-from singer_core.policy.svnet import (
-    CheckpointError,
-    SVNet,
-    SVNetParams,
-    check_architecture,
-    load_checkpoint,
-    read_checkpoint,
-    save_checkpoint,
-)
-from singer_core.policy.train import TrainParams, TrainResult, compute_normalization, evaluate, train
+from singer_core.lazy import lazy_exports
 
-__all__ = [
-    "ONBOARD_COLUMNS",
-    "ONBOARD_DIM",
-    "STEP_COLUMNS",
-    "STEP_FEATURES",
-    "CheckpointError",
-    "ExportError",
-    "FeatureError",
-    "OnnxReport",
-    "PolicyInputs",
-    "PolicyRuntime",
-    "PolicyRuntimeError",
-    "RuntimeParams",
-    "RuntimeState",
-    "SVNet",
-    "SVNetParams",
-    "TrainParams",
-    "TrainResult",
-    "WindowBatches",
-    "check_architecture",
-    "collate_items",
-    "compute_normalization",
-    "evaluate",
-    "export_onnx",
-    "history_delta_steps",
-    "history_dim",
-    "history_features",
-    "inputs_from_items",
-    "load_checkpoint",
-    "onboard_from_state",
-    "onnx_parity_and_latency",
-    "onnx_session",
-    "policy_inputs",
-    "read_checkpoint",
-    "save_checkpoint",
-    "train",
-]
+__all__, __getattr__, __dir__ = lazy_exports(__name__, {
+    "params": ("CheckpointError", "RuntimeParams", "SVNetArch", "SVNetParams", "TrainParams"),
+    "export": ("ExportError", "OnnxReport", "export_onnx", "onnx_parity_and_latency", "onnx_session"),
+    "features": (
+        "ONBOARD_COLUMNS", "ONBOARD_DIM", "STEP_COLUMNS", "STEP_FEATURES", "FeatureError", "PolicyInputs",
+        "WindowBatches", "collate_items", "history_delta_steps", "history_dim", "history_features",
+        "inputs_from_items", "onboard_from_state", "policy_inputs",
+    ),
+    "runtime": ("PolicyRuntime", "PolicyRuntimeError", "RuntimeState"),
+    "svnet": ("SVNet", "check_architecture", "load_checkpoint", "read_checkpoint", "save_checkpoint"),
+    "train": ("TrainResult", "compute_normalization", "evaluate", "train"),
+})

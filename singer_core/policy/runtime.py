@@ -17,47 +17,22 @@ sample (dt = 1/control_hz, no motion) and `initial_command` (default: the traini
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 import torch
 
-from singer_core.errors import ConfigError, SingerError, require
+from singer_core.errors import SingerError, require
 from singer_core.perception import NormalizerState, RunningNormalizer, turbo
 from singer_core.perception.clock import advance, perception_due
 from singer_core.policy.features import ONBOARD_DIM, PolicyInputs, onboard_from_state, policy_inputs
+from singer_core.policy.params import RuntimeParams  # noqa: F401 - its old home, still imported
 from singer_core.policy.svnet import SVNet, SVNetParams
 
 
 class PolicyRuntimeError(SingerError):
     """The runtime got inputs of the wrong shape or out of order."""
-
-
-@dataclass(frozen=True)
-class RuntimeParams:
-    """On-board loop rates (config group `runtime`).
-
-    control_hz: policy rate (Hz), must match the training data's rate
-    perception_hz: rate of perception updates (Hz); <= control_hz
-    normalizer_mode: RunningNormalizer mode ("max": the paper's "highest seen so far in the flight")
-    initial_command: [4] command assumed before the first step; null = the policy's training mean
-    """
-
-    control_hz: float = 20.0
-    perception_hz: float = 12.0
-    normalizer_mode: str = "max"
-    initial_command: list[float] | None = None
-
-    def __post_init__(self) -> None:
-        require(self.control_hz > 0 and math.isfinite(self.control_hz), ConfigError,
-                f"runtime.control_hz must be > 0, got {self.control_hz}")
-        require(0 < self.perception_hz <= self.control_hz, ConfigError,
-                f"runtime.perception_hz must be in (0, control_hz={self.control_hz}], got {self.perception_hz}")
-        require(self.initial_command is None or len(self.initial_command) == 4, ConfigError,
-                f"runtime.initial_command must be 4 numbers or null, got {self.initial_command}")
-        RunningNormalizer(self.normalizer_mode)
 
 
 @dataclass(frozen=True)

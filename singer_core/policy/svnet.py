@@ -14,90 +14,21 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import torch
 from torch import nn
 
-from singer_core.errors import ConfigError, SingerError, require
+from singer_core.errors import ConfigError, require
 from singer_core.policy.features import ONBOARD_DIM, history_dim
+from singer_core.policy.params import CheckpointError, SVNetArch, SVNetParams  # noqa: F401 - their old home, still imported
 
 CHECKPOINT_FORMAT = "singer-svnet"
 CHECKPOINT_VERSION = 1
 THETA_DIM = 2
 ACTION_DIM = 4
 STD_FLOOR = 1e-3  # a feature constant over the training set is centred, not blown up
-
-
-class CheckpointError(SingerError):
-    """A checkpoint is missing, malformed, or does not fit the requested architecture or dataset."""
-
-
-@dataclass(frozen=True)
-class SVNetArch:
-    """SV-Net's widths and layout, whatever the image size: the `train.*` keys of conf/train, defined here once.
-
-    `TrainParams` inherits these fields (so conf/train stays one flat group) and `SVNetParams` adds the
-    image size; neither copies them.
-
-    history_steps: past steps in the history window (15 values each); history_hidden: history MLP widths
-    latent_dim: history latent width; vision_input_pool: average-pool factor of the heatmap before the CNN
-    vision_stem: stem conv channels; vision_fire: channels of each maxpool + 2 fire stage
-    vision_pool: [rows, cols] of the pooled feature grid; vision_hidden: vision MLP widths; vision_dim: its output
-    command_hidden: command head widths; dropout: of the vision MLP and command head (0 disables)
-    """
-
-    history_steps: int = 5
-    history_hidden: list[int] = field(default_factory=lambda: [64, 32])
-    latent_dim: int = 8
-    vision_input_pool: int = 1
-    vision_stem: int = 16
-    vision_fire: list[int] = field(default_factory=lambda: [32, 64])
-    vision_pool: list[int] = field(default_factory=lambda: [3, 4])
-    vision_hidden: list[int] = field(default_factory=lambda: [512, 256])
-    vision_dim: int = 128
-    command_hidden: list[int] = field(default_factory=lambda: [100, 100])
-    dropout: float = 0.1
-
-    def __post_init__(self) -> None:
-        for key in ("history_steps", "latent_dim", "vision_input_pool", "vision_stem", "vision_dim"):
-            require(getattr(self, key) >= 1, ConfigError, f"train.{key} must be >= 1, got {getattr(self, key)}")
-        for key in ("history_hidden", "vision_fire", "vision_hidden", "command_hidden"):
-            widths = list(getattr(self, key))
-            require(all(int(w) >= 1 for w in widths), ConfigError, f"train.{key} widths must be >= 1, got {widths}")
-        require(len(self.vision_fire) >= 1, ConfigError, "train.vision_fire needs at least one fire stage")
-        require(len(self.vision_pool) == 2 and min(self.vision_pool) >= 1, ConfigError,
-                f"train.vision_pool must be [rows, cols] >= 1, got {list(self.vision_pool)}")
-        require(0.0 <= self.dropout < 1.0, ConfigError, f"train.dropout must be in [0, 1), got {self.dropout}")
-
-    def arch_dict(self) -> dict[str, Any]:
-        """Only the `SVNetArch` fields (a subclass's own fields left out), as plain JSON types."""
-        return json.loads(json.dumps({f.name: getattr(self, f.name) for f in fields(SVNetArch)}))
-
-
-@dataclass(frozen=True)
-class SVNetParams(SVNetArch):
-    """Architecture of SV-Net (everything a checkpoint must agree on, plus dropout): `SVNetArch` + image size."""
-
-    image_height: int = 72
-    image_width: int = 128
-
-    def __post_init__(self) -> None:
-        for key in ("image_height", "image_width"):
-            require(getattr(self, key) >= 1, ConfigError, f"dataset.{key} must be >= 1, got {getattr(self, key)}")
-        super().__post_init__()
-
-    def to_dict(self) -> dict[str, Any]:
-        return json.loads(json.dumps(asdict(self)))
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any], where: str) -> SVNetParams:
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        require(not unknown, CheckpointError, f"{where}: unknown config keys {unknown}; it was written by other code")
-        return cls(**d)
 
 
 def mlp(sizes: list[int], dropout: float = 0.0, last_act: bool = False) -> nn.Sequential:

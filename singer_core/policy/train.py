@@ -32,68 +32,16 @@ import numpy as np
 import torch
 
 from singer_core.data import SingerDataset, WindowDataset, split_by_trajectory
-from singer_core.data.reader import SPLIT_LEVELS
 from singer_core.errors import ConfigError, require
 from singer_core.policy.batches import ItemTensors, StageTables, epoch_batches
 from singer_core.policy.features import ONBOARD_DIM, history_delta_steps, history_dim
-from singer_core.policy.svnet import CheckpointError, SVNet, SVNetArch, SVNetParams, load_checkpoint, save_checkpoint
+from singer_core.policy.params import TrainParams  # noqa: F401 - its old home, still imported
+from singer_core.policy.svnet import CheckpointError, SVNet, load_checkpoint, save_checkpoint
 from singer_core.threads import torch_threads
 
 STAGES = ("history", "command")
 LATENT_CHUNK = 8192  # items per no-grad pass when a stage's tables are built: bounds memory, not a tunable
 EpochCallback = Callable[[str, int, dict[str, float]], None]
-
-
-@dataclass(frozen=True)
-class TrainParams(SVNetArch):
-    """Training of SV-Net (config group `train`): the network's fields (`SVNetArch`, history_steps ..
-    dropout, documented there) plus these.
-
-    epochs_history / epochs_command: epochs of stage 1 (θ regression) / stage 2 (commands)
-    batch_size: samples per optimiser step; lr: Adam learning rate; weight_decay: Adam L2 weight decay
-    val_fraction: share of trajectories held out for validation (0: pick checkpoints by training loss)
-    split_level: what one trajectory is for the split ("rollout" or the stricter "branch", ...)
-    seed: torch/numpy seed (init, shuffling, dropout, split)
-    max_batches_per_epoch: cap on optimiser steps per epoch (smoke runs); null = whole epoch
-    cpu_threads: torch intra-op threads while training (null: torch's default); 1 avoids thread thrash on
-        small shared CPUs
-    channels_last: run the vision CNN in channels-last memory format (same outputs; faster on CPU)
-    data_on_device: on CUDA, keep the item tables on the GPU (else in pinned host memory, batches copied
-        asynchronously); ignored on CPU
-    """
-
-    epochs_history: int = 30
-    epochs_command: int = 30
-    batch_size: int = 64
-    lr: float = 1e-4
-    weight_decay: float = 0.0
-    val_fraction: float = 0.2
-    split_level: str = "rollout"
-    seed: int = 0
-    max_batches_per_epoch: int | None = None
-    cpu_threads: int | None = None
-    channels_last: bool = True
-    data_on_device: bool = True
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        for key in ("epochs_history", "epochs_command"):
-            require(getattr(self, key) >= 0, ConfigError, f"train.{key} must be >= 0, got {getattr(self, key)}")
-        require(self.batch_size >= 1, ConfigError, f"train.batch_size must be >= 1, got {self.batch_size}")
-        require(self.lr > 0 and math.isfinite(self.lr), ConfigError, f"train.lr must be > 0, got {self.lr}")
-        require(self.weight_decay >= 0, ConfigError, f"train.weight_decay must be >= 0, got {self.weight_decay}")
-        require(0.0 <= self.val_fraction < 1.0, ConfigError, f"train.val_fraction must be in [0, 1), got "
-                f"{self.val_fraction}")
-        require(self.split_level in SPLIT_LEVELS, ConfigError,
-                f"train.split_level must be one of {list(SPLIT_LEVELS)}, got {self.split_level!r}")
-        require(self.cpu_threads is None or self.cpu_threads >= 1, ConfigError,
-                f"train.cpu_threads must be >= 1 or null, got {self.cpu_threads}")
-        require(self.max_batches_per_epoch is None or self.max_batches_per_epoch >= 1, ConfigError,
-                f"train.max_batches_per_epoch must be >= 1 or null, got {self.max_batches_per_epoch}")
-
-    def model_config(self, image_height: int, image_width: int) -> SVNetParams:
-        """The architecture these params ask for on images of the given size."""
-        return SVNetParams(image_height=image_height, image_width=image_width, **self.arch_dict())
 
 
 @dataclass
