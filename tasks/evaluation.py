@@ -10,20 +10,18 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from singer_core.control.baseline import BaselineParams
-from singer_core.control.mpc import MPCParams
-from singer_core.control.tree_expert import TreeExpertParams
+from singer_core.control.params import BaselineParams, MPCParams, TreeExpertParams
 from singer_core.dynamics import DroneParams
-from singer_core.evaluation.closed_loop import EvalParams, EvalSplit
+from singer_core.evaluation.params import EvalParams, EvalSplit
 from singer_core.perception.params import PerceptionParams
-from singer_core.planning.trajectory import TrajectoryParams
-from singer_core.policy.runtime import RuntimeParams
+from singer_core.planning.params import TrajectoryParams
+from singer_core.policy.params import RuntimeParams
 from singer_core.render.camera import CameraParams
 from singer_core.render.params import RenderParams
 from singer_core.scene.spec import SceneParams
 from singer_core.semantics import SemanticsParams
 from singer_core.sim import SimParams
-from singer_core.sim.rollouts import RandomizationParams
+from singer_core.sim.params import RandomizationParams
 from tasks.scene import get_scene, text_encoder
 from tasks.stage import Node, Stage, StageContext, drop, node, run_stage
 

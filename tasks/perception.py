@@ -7,14 +7,11 @@ import functools
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from singer_core.data import DatasetParams, ShardWriter
-from singer_core.perception.factory import make_backend, perceive_sequences, render_camera
 from singer_core.perception.params import PerceptionParams
 from singer_core.render import RenderParams, make_renderer
 from singer_core.render.camera import CameraParams
-from singer_core.threads import torch_threads
 from tasks.planning import stable_id
 from tasks.rollouts import load_rollouts
 from tasks.scene import centroid_query, load_centroid, load_scene
@@ -76,6 +73,11 @@ def _perceive_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
     """CLIPSeg frames are RGB renders at `render_camera`'s resolution; the semantic field renders the query's
     similarity channel. ctx.threads pins torch's CPU threads while rendering: more threads than free cores
     makes CPU splatting 10-50x slower."""
+    import torch  # here, not at the top: planning (`singer status`) imports this module without torch
+
+    from singer_core.perception.factory import make_backend, perceive_sequences, render_camera
+    from singer_core.threads import torch_threads
+
     inp = n.inputs
     camera, perception = inp["camera"], inp["perception"]
     sc = load_scene(ctx.input(n, "scene"))

@@ -7,11 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
-from singer_core.control import MPCExpert, MPCParams
-from singer_core.dynamics import DroneParams
+from singer_core.control.params import MPCParams
+from singer_core.dynamics.params import DroneParams
 from singer_core.render.camera import CameraParams
-from singer_core.sim import SimParams, Simulator
-from singer_core.sim.rollouts import RandomizationParams, RolloutParams, randomized_rollouts
+from singer_core.sim.params import RandomizationParams, RolloutParams, SimParams
 from tasks.planning import load_trajectories, seed_sequence
 from tasks.scene import load_scene
 from tasks.stage import Node, Stage, StageContext, drop, node
@@ -36,6 +35,10 @@ def _empty(tmp: Path, window_steps: int) -> dict:
 
 
 def _rollouts_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
+    from singer_core.control import MPCExpert  # CasADi and torch: imported by the body, not by planning
+    from singer_core.sim import Simulator
+    from singer_core.sim.rollouts import randomized_rollouts
+
     inp = n.inputs
     sc = load_scene(ctx.input(n, "scene"))
     trajs = load_trajectories(ctx.input(n, "trajectories"), inp["drone"])

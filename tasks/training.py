@@ -8,7 +8,7 @@ import json
 from pathlib import Path
 
 from singer_core.data import DatasetError, VerifyReport, verify_dataset
-from singer_core.policy.train import TrainParams
+from singer_core.policy.params import TrainParams
 from tasks.faults import fault_point
 from tasks.stage import Node, Stage, StageContext, node
 from tasks.tracking import log_dataset, mlflow_run

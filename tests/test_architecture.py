@@ -154,6 +154,12 @@ def test_composing_the_config_imports_no_heavy_library():
     assert HEAVY & _loaded_by("from flows.config import load_config") == set()
 
 
+def test_planning_imports_no_heavy_library():
+    """`singer status` and a no-op `singer run` plan the whole DAG: the stage modules import torch, CasADi & co. in
+    their bodies, so the plan (every key) comes without them."""
+    assert HEAVY & _loaded_by("from flows.plan import make_plan; from flows.status import stage_status") == set()
+
+
 def test_the_checker_sees_a_circle_and_an_upward_arrow():
     """The graph walk itself: a made-up graph with a circle and a flows -> benchmarks arrow is caught."""
     edges = {"flows.a": {"flows.b", "benchmarks.x"}, "flows.b": {"flows.a"}, "benchmarks.x": set()}

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from singer_core.dynamics.quadrotor import DroneParams
+from singer_core.dynamics.params import DroneParams
 from singer_core.errors import SingerError
 from singer_core.geometry import quat_conj, quat_from_rotmat, quat_mul
 from singer_core.planning.params import TrajectoryParams
