@@ -7,6 +7,7 @@ an unknown key or a wrong type fails at start-up with the key's name.
 
 from __future__ import annotations
 
+import copy
 import functools
 from dataclasses import dataclass
 from pathlib import Path
@@ -166,11 +167,24 @@ def _one_line(exc: BaseException) -> str:
 
 
 def compose_config(overrides: list[str] | None = None, config_name: str = "config") -> DictConfig:
-    """Compose conf/ with Hydra overrides; bad keys, types or groups raise ConfigError."""
+    """Compose conf/ with Hydra overrides; bad keys, types or groups raise ConfigError.
+
+    The same overrides over unchanged conf/ files (path, mtime, size of every YAML) compose once per process and
+    each call gets its own copy: `singer run` composes in the CLI and again in its flow, and a deep copy costs
+    ~5% of a composition (0.23 s against 3.7-4.6 s for the quick preset on the loaded 2-core box)."""
+    return copy.deepcopy(_composed(tuple(overrides or []), config_name, _conf_version()))
+
+
+def _conf_version() -> tuple:
+    return tuple((str(p), (st := p.stat()).st_mtime_ns, st.st_size) for p in sorted(CONF_DIR.rglob("*.yaml")))
+
+
+@functools.lru_cache(maxsize=8)
+def _composed(overrides: tuple[str, ...], config_name: str, _version: tuple) -> DictConfig:
     register_schema()
     try:
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-            cfg = compose(config_name=config_name, overrides=list(overrides or []))
+            cfg = compose(config_name=config_name, overrides=list(overrides))
     except (HydraException, OmegaConfBaseException) as e:
         line = _one_line(e)
         hint = ("; items of a list from a config file cannot be overridden one by one: override the whole list "
@@ -178,7 +192,7 @@ def compose_config(overrides: list[str] | None = None, config_name: str = "confi
             if "read-only" in line else ""
         raise ConfigError(f"bad config or override: {line}{hint} (see `singer --help` and conf/)") from e
     except AssertionError as e:  # OmegaConf asserts when an override reaches into an optional section left unset
-        raise ConfigError(f"bad override among {list(overrides or [])}: it sets a key inside a section the selected config "
+        raise ConfigError(f"bad override among {list(overrides)}: it sets a key inside a section the selected config "
                           "group does not have (perception.clipseg.* needs perception=clipseg)") from e
     return cfg
 
