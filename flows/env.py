@@ -134,7 +134,7 @@ def temporary_prefect_server(artifacts: str | os.PathLike) -> str | None:
         atexit.register(_stop, proc)
         if _healthy(url, proc, timeout):
             os.environ["PREFECT_API_URL"] = url
-            _refresh_prefect_settings()
+            refresh_prefect_settings()
             return url
         _stop(proc)
     raise SingerError(f"the temporary Prefect server did not come up within {timeout:.0f} s; see {log_path} (or start "
@@ -165,8 +165,11 @@ def _stop(proc: subprocess.Popen) -> None:
             proc.wait()
 
 
-def _refresh_prefect_settings() -> None:
-    """Prefect reads its settings into a global context when imported: make it see the new PREFECT_API_URL."""
+def refresh_prefect_settings() -> None:
+    """Prefect reads its settings into a global context when imported: make it see PREFECT_* variables set since
+    (the API URL of a server started after the import). Nothing to do before Prefect is imported."""
+    if "prefect" not in sys.modules:
+        return
     import prefect.context
 
     refresh = getattr(prefect.context, "refresh_global_settings_context", None)

@@ -15,6 +15,8 @@ from pathlib import Path
 import pytest
 import torch
 
+from flows.env import refresh_prefect_settings
+
 ROOT = Path(__file__).resolve().parent.parent
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
@@ -77,6 +79,7 @@ def prefect_server():
     os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
     os.environ.setdefault("PREFECT_RESULTS_PERSIST_BY_DEFAULT", "true")
     os.environ.setdefault("PREFECT_LOCAL_STORAGE_PATH", str(home / "results"))
+    refresh_prefect_settings()  # test modules imported prefect at collection, before this server existed
     yield url
     proc.terminate()
     try:
@@ -88,6 +91,7 @@ def prefect_server():
             os.environ.pop(k, None)
         else:
             os.environ[k] = v
+    refresh_prefect_settings()
 
 
 @pytest.fixture(scope="session")
