@@ -27,6 +27,7 @@ PART_FORMAT = "singer-dataset-part"
 ID_KEYS = ("scene_id", "query_id", "tree_id", "branch_id", "rollout_id")
 WINDOW_KEYS = (*ID_KEYS, "source")  # constant inside a window (each window is one rollout of one source)
 EXPERT_SOURCE = 0  # `source` of expert rollouts; DAgger round k writes k
+SPLIT_LEVELS = ("scene", "query", "tree", "branch", "rollout")  # what one trajectory is for a train/val split
 
 
 class DatasetError(SingerError):
