@@ -177,6 +177,50 @@ def _composite_parallel(
                                 alpha_min, alpha_max, t_min, trans, la)  # fmt: skip
 
 
+@_jit(nogil=True)
+def _bin_pairs(
+    bidx: np.ndarray, x0: np.ndarray, x1: np.ndarray, y0: np.ndarray, y1: np.ndarray, tiles_x: int, tiles_y: int,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Gaussian-tile pairs grouped by tile key, in visible-Gaussian (depth) order inside each tile.
+
+    bidx: [M] camera of each visible Gaussian (rows arrive depth-sorted); x0..y1: [M] its tile rectangle
+    [x0, x1) x [y0, y1). A counting sort over keys (camera * tiles_y + ty) * tiles_x + tx: what a stable sort of
+    the pairs by key gives, since pairs are generated in row order, without sorting.
+    Returns row [P] int64 and key [P] int32.
+    """
+    m = bidx.shape[0]
+    n_keys = (np.int64(bidx.max()) + 1) * tiles_x * tiles_y if m else np.int64(1)
+    counts = np.zeros(n_keys + 1, np.int64)
+    for g in range(m):
+        base = np.int64(bidx[g]) * tiles_y
+        for ty in range(y0[g], y1[g]):
+            k = (base + ty) * tiles_x
+            for tx in range(x0[g], x1[g]):
+                counts[k + tx + 1] += 1
+    for t in range(n_keys):
+        counts[t + 1] += counts[t]
+    total = counts[n_keys]
+    row = np.empty(total, np.int64)
+    key = np.empty(total, np.int32)
+    fill = counts[:n_keys].copy()
+    for g in range(m):
+        base = np.int64(bidx[g]) * tiles_y
+        for ty in range(y0[g], y1[g]):
+            k = (base + ty) * tiles_x
+            for tx in range(x0[g], x1[g]):
+                at = fill[k + tx]
+                row[at] = g
+                key[at] = k + tx
+                fill[k + tx] = at + 1
+    return row, key
+
+
+def bin_pairs(bidx: torch.Tensor, rect: tuple[torch.Tensor, ...], tiles_x: int, tiles_y: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """`TorchSplatRenderer._bin`'s (row, key) on CPU by a counting sort (see `_bin_pairs`); rect: int32 x0, x1, y0, y1."""
+    row, key = _bin_pairs(bidx.to(torch.int32).numpy(), *(r.contiguous().numpy() for r in rect), tiles_x, tiles_y)
+    return torch.from_numpy(row), torch.from_numpy(key)
+
+
 def composite(
     out: torch.Tensor,
     row: torch.Tensor,

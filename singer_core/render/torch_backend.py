@@ -102,10 +102,12 @@ class TorchSplatRenderer:
         self.background = torch.as_tensor(params.background, dtype=f32, device=dev)
         self._evals_per_chunk = EVALS_PER_CHUNK.get(dev.type, EVALS_PER_CHUNK["cuda"])
         self._composite_fn = self._composite
+        self._numba_bin = None
         if dev.type == "cpu" and params.cpu_compositor == "numba":
             from singer_core.render import cpu_composite  # imports numba: only where it is used
 
             self._numba_composite = cpu_composite.composite
+            self._numba_bin = cpu_composite.bin_pairs
             self._composite_fn = self._composite_numba
 
         # Image and tile geometry.
@@ -239,6 +241,8 @@ class TorchSplatRenderer:
         x1 = torch.ceil((u + rx) / ts).clamp(0, tx_n).to(torch.int32)
         y0 = torch.floor((v - ry) / ts).clamp(0, ty_n).to(torch.int32)
         y1 = torch.ceil((v + ry) / ts).clamp(0, ty_n).to(torch.int32)
+        if self._numba_bin is not None:  # CPU: a counting sort, the same order without sorting
+            return self._numba_bin(bidx, (x0, x1, y0, y1), tx_n, ty_n)
         w = x1 - x0
         count = (w * (y1 - y0)).long()
         row = torch.repeat_interleave(torch.arange(len(u), device=u.device), count)

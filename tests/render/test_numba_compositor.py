@@ -83,6 +83,22 @@ def test_matches_torch_compositor_on_office(office):
     assert_outputs_close(out, expected)
 
 
+@pytest.mark.parametrize("tile_size", [4, 5, 16])
+def test_counting_sort_bins_exactly_as_the_stable_sort(office, tile_size):
+    """The numba binning (a counting sort by tile key) gives the torch path's stable sort bit for bit: the same
+    pairs in the same (camera, tile, depth) order, so renders do not change."""
+    scene, cam, poses = office
+    fast = TorchSplatRenderer(scene, cam, RenderParams(tile_size=tile_size))
+    assert fast._numba_bin is not None
+    proj = fast._project(poses[:6])
+    bidx, u, v, rx, ry = proj[0], proj[2], proj[3], proj[6], proj[7]
+    row, key = fast._bin(bidx, u, v, rx, ry)
+    fast._numba_bin = None  # the torch path: repeat_interleave + stable radix sort
+    ref_row, ref_key = fast._bin(bidx, u, v, rx, ry)
+    assert len(row) > 50_000 and torch.equal(row, ref_row) and torch.equal(key.to(torch.int64), ref_key.to(torch.int64))
+    assert bool((key[1:] >= key[:-1]).all())
+
+
 # --- determinism ----------------------------------------------------------------------------------
 def test_batch_size_does_not_change_a_bit(office):
     scene, cam, poses = office
