@@ -1,9 +1,10 @@
-"""Whole-factory figures: Prefect's orchestration overhead vs the same stages in a plain loop, and rollouts on 2
-local Dask workers vs 1.
+"""Whole-factory figures: Prefect's orchestration overhead vs the same stages in a plain loop (with the plain loop's
+generation rate and cache size), rollouts on 2 local Dask workers vs 1, and generation's peak memory.
 
-    python -m benchmarks.bench_factory                          # both, quick preset
+    python -m benchmarks.bench_factory                          # overhead and dask, quick preset
     python -m benchmarks.bench_factory --only overhead --preset smoke
     python -m benchmarks.bench_factory --only dask --json out.json
+    python -m benchmarks.bench_factory --only memory            # peak RSS of generate, 12 vs 24 branches
 
 overhead: the generate DAG of the preset run in process without Prefect (runner=inline) and by the generate flow,
 each from an empty artifacts root in this process, after a smoke-preset warm-up (imports, text encoder, kernels).
@@ -13,6 +14,12 @@ machine the stages' own compute varies more than that, so the orchestration time
 flow's wall time minus the time its tasks ran (Prefect's records), against the plain loop's wall time. Both report
 to a Prefect server started beforehand (as with `singer ui`), so its start-up is reported, not counted. The flow's
 default thread pool (stages overlapping) is timed too, for information.
+
+generation (printed with the plain loop): samples over the seconds of the rollouts, shard (render + perceive +
+write) and dataset stages; cache: the bytes under cache/ (every stage, the dataset included) over the dataset's.
+
+memory: `singer generate` (runner=inline) in a fresh process per size, at planner.branches.num_branches 12 and 24;
+the peak RSS is the line the command prints last.
 
 dask: only the rollout tasks of the preset (upstream stages copied from the plain run), submitted by a flow through
 `runner=dask runner.address=...` to a LocalCluster of 1, then 2, worker processes (1 thread each) that is started
@@ -73,21 +80,53 @@ def start_prefect_server(home: Path) -> tuple[subprocess.Popen, float]:
     return proc, time.perf_counter() - t0
 
 
+GENERATION = ("rollouts", "shard", "dataset")  # the expert-sample work: fly, render + perceive + write, assemble
+
+
 def plain(overrides: list[str]) -> dict:
-    """The generate flow's body in this process without Prefect (runner=inline), with the seconds each stage took."""
+    """The generate flow's body in this process without Prefect (runner=inline), with the seconds each stage took,
+    the generation rate (samples over the seconds of GENERATION's stages) and the cache's size (`cache_sizes`)."""
     from flows.pipeline import generate_flow
     from tasks.store import StageStore
 
-    load0, t0 = _load(), time.perf_counter()
+    load0, t0, c0 = _load(), time.perf_counter(), time.process_time()
     out = generate_flow.fn(overrides=overrides, inline=True)
-    out["wall_s"], out["load"] = time.perf_counter() - t0, [load0, _load()]
+    out["wall_s"], out["cpu_s"], out["load"] = time.perf_counter() - t0, time.process_time() - c0, [load0, _load()]
     store = StageStore(Path(out["dataset_path"]).parents[3])
     timings: dict[str, float] = {}
     for stage_dir in store.root.iterdir():
         for marker in stage_dir.glob("*/stage.json"):
             timings[stage_dir.name] = timings.get(stage_dir.name, 0.0) + json.loads(marker.read_text()).get("elapsed_s", 0.0)
     out["timings_s"] = timings
+    n, gen_s = out["dataset"]["samples"], sum(timings.get(st, 0.0) for st in GENERATION)
+    out["generation"] = {"samples": n, "seconds": gen_s, "samples_per_s": n / gen_s if gen_s else 0.0,
+                         "stages": list(GENERATION)}
+    out["cache"] = cache_sizes(store.root, Path(out["dataset_path"]), n)
     return out
+
+
+def _bytes(path: Path) -> int:
+    """Bytes of the regular files under `path` (links are not followed: the dataset stage links nothing it keeps)."""
+    return sum(p.stat().st_size for p in path.rglob("*") if p.is_file() and not p.is_symlink())
+
+
+def cache_sizes(cache: Path, dataset: Path, samples: int) -> dict:
+    """The stage cache's bytes (per stage and in all) against the dataset's, per sample: the issue's target is a whole
+    cache of at most 2x the dataset's bytes per sample (the shards hold the perceived frames once, compressed)."""
+    per_stage = {d.name: _bytes(d) for d in sorted(cache.iterdir()) if d.is_dir()}
+    total, ds = sum(per_stage.values()), _bytes(dataset)
+    return {"stage_bytes": per_stage, "cache_bytes": total, "dataset_bytes": ds, "samples": samples,
+            "cache_bytes_per_sample": total / max(samples, 1), "dataset_bytes_per_sample": ds / max(samples, 1),
+            "cache_over_dataset": total / ds if ds else float("inf")}
+
+
+def print_generation(p: dict) -> None:
+    g, c = p["generation"], p["cache"]
+    print(f"generation ({', '.join(g['stages'])}): {g['samples']} samples in {g['seconds']:.1f} s = "
+          f"{g['samples_per_s']:.1f} samples/s (target >= 150 on 2 cores)  (load {p['load']})")
+    print(f"cache: {c['cache_bytes_per_sample'] / 1e3:.1f} KB/sample in all vs the dataset's "
+          f"{c['dataset_bytes_per_sample'] / 1e3:.1f} KB/sample = {c['cache_over_dataset']:.2f}x (target <= 2x); "
+          + ", ".join(f"{k} {v / 1e6:.1f} MB" for k, v in c["stage_bytes"].items()))
 
 
 def flow(overrides: list[str], serial: bool) -> dict:
@@ -138,6 +177,7 @@ def bench_overhead(base: list[str], tmp: Path, report: dict, warmup: bool = True
     print(f"plain loop: {n} samples in {p['wall_s']:.1f} s = {n / p['wall_s']:.1f} samples/s  (load {p['load']})")
     for st, sec in sorted(p["timings_s"].items(), key=lambda kv: -kv[1]):
         print(f"  {st:<13} {sec:7.2f} s  ({100 * sec / p['wall_s']:4.1f}%)")
+    print_generation(p)
     f1 = flow(base + [f"paths.artifacts={tmp / 'flow-serial'}"], serial=True)
     over = f1["wall_s"] / p["wall_s"] - 1
     same = content_digest(f1["dataset_path"]) == content_digest(p["dataset_path"])
@@ -156,7 +196,7 @@ def bench_overhead(base: list[str], tmp: Path, report: dict, warmup: bool = True
               f"  (load {f2['load']})")
     report["overhead"] = {
         "plain": {"wall_s": p["wall_s"], "samples": n, "samples_per_s": n / p["wall_s"], "stage_s": p["timings_s"],
-                  "load": p["load"]},
+                  "load": p["load"], "generation": p["generation"], "cache": p["cache"]},
         "flow_serial": {"wall_s": f1["wall_s"], "tasks": tasks, "task_s": f1["task_s"],
                         "outside_tasks_s": f1["outside_tasks_s"], "load": f1["load"]},
         "flow_threads": {"wall_s": f2["wall_s"], "load": f2["load"]} if f2 is not None else None,
@@ -167,6 +207,36 @@ def bench_overhead(base: list[str], tmp: Path, report: dict, warmup: bool = True
     if not same:
         raise SystemExit("the flow's dataset differs from the plain loop's")
     return tmp / "plain"
+
+
+def peak_rss(overrides: list[str]) -> dict:
+    """`singer generate` (runner=inline) in a fresh process: the peak RSS it prints last (MiB), wall seconds, samples."""
+    import re
+
+    load0, t0 = _load(), time.perf_counter()
+    res = subprocess.run([sys.executable, "-m", "flows.cli", "generate", "runner=inline", *overrides],
+                         capture_output=True, text=True, check=False)
+    if res.returncode:
+        raise SystemExit(f"singer generate {' '.join(overrides)} failed: {res.stderr.strip().splitlines()[-1:]}")
+    m = re.search(r"peak RSS: ([\d,]+) MiB this process", res.stdout)
+    samples = re.search(r"dataset: (\d+) samples", res.stdout)
+    return {"peak_rss_mib": int(m.group(1).replace(",", "")), "wall_s": time.perf_counter() - t0,
+            "samples": int(samples.group(1)), "load": [load0, _load()]}
+
+
+def bench_memory(base: list[str], tmp: Path, report: dict, branches: tuple[int, int] = (12, 24)) -> None:
+    """Peak RSS of generation with planner.branches.num_branches at a and 2a: the rollout batches stream into their
+    shards one at a time, so the peak should stay flat as branches (and samples) double."""
+    runs = {b: peak_rss([*base, f"planner.branches.num_branches={b}", f"paths.artifacts={tmp / f'mem{b}'}"])
+            for b in branches}
+    for b, r in runs.items():
+        print(f"generate with {b} branches: {r['samples']} samples, peak RSS {r['peak_rss_mib']} MiB, "
+              f"{r['wall_s']:.0f} s  (load {r['load']})")
+    a, b = branches
+    growth = runs[b]["peak_rss_mib"] / runs[a]["peak_rss_mib"]
+    print(f"peak RSS {b} vs {a} branches: {growth:.2f}x for {runs[b]['samples'] / max(runs[a]['samples'], 1):.2f}x the "
+          "samples (target: flat)")
+    report["memory"] = {"runs": runs, "rss_ratio": growth}
 
 
 def build_upstream(overrides: list[str]) -> Path:
@@ -260,7 +330,8 @@ def bench_dask(base: list[str], tmp: Path, upstream: Path, report: dict, repeats
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="quick")
-    ap.add_argument("--only", choices=("overhead", "dask"), help="one of the two benchmarks")
+    ap.add_argument("--only", choices=("overhead", "dask", "memory"),
+                    help="one benchmark (memory: peak RSS at 12 vs 24 branches, never run by default: it generates twice)")
     ap.add_argument("--json", type=Path, help="write the figures here")
     ap.add_argument("--repeat", type=int, default=1, help="dask: repetitions per worker count (median reported)")
     ap.add_argument("overrides", nargs="*")
@@ -290,6 +361,8 @@ def run(preset: str = "quick", only: str | None = None, overrides: list[str] | N
     print(f"Prefect server up in {startup:.1f} s (not counted); load {report['load_at_start']}")
     try:
         upstream = None
+        if only == "memory":
+            bench_memory(base, tmp, report)
         if only in (None, "overhead"):
             upstream = bench_overhead(base, tmp, report, warmup, thread_pool)
         if only in (None, "dask"):

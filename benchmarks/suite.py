@@ -244,8 +244,13 @@ def bench_factory(full: bool = False) -> dict:
     ours = _row(f"Prefect flow, one stage at a time ({preset} preset, {n} samples, {o['flow_serial']['tasks']} tasks)",
                 n / o["flow_serial"]["wall_s"], "samples/s")
     ref = _row(f"plain loop, runner=inline ({preset} preset, same stages)", o["plain"]["samples_per_s"], "samples/s")
+    g, c = o["plain"]["generation"], o["plain"]["cache"]
+    notes = [f"generation {g['samples_per_s']:.1f} samples/s ({', '.join(g['stages'])} stages, plain loop; target >= 150)",
+             f"cache {c['cache_bytes_per_sample'] / 1e3:.1f} KB/sample vs dataset {c['dataset_bytes_per_sample'] / 1e3:.1f} "
+             f"KB/sample = {c['cache_over_dataset']:.2f}x (target <= 2x)"]
     return _result("factory", ours, ref, _cmd("factory", full), r,
-                   ratio_meaning="flow samples/s over plain-loop samples/s (1 - ratio: what orchestration costs)")
+                   ratio_meaning="flow samples/s over plain-loop samples/s (1 - ratio: what orchestration costs)") | {
+        "notes": notes}
 
 
 def bench_semantics(full: bool = False) -> dict:
@@ -315,4 +320,5 @@ def format_result(r: dict) -> str:
         lines.append(f"  reference  skipped: {r['reason']}")
     else:
         lines += [f"  reference  {fig(r['reference'])}", f"  ratio      {r['ratio']:.3g}  ({r['ratio_meaning']})"]
+    lines += [f"  also       {note}" for note in r.get("notes", [])]  # a suite's further figures (factory: cache size)
     return "\n".join(lines)

@@ -70,7 +70,8 @@ def perceive_sequences(
         b = min(r, a + group)
         flat = states[a:b].reshape(-1, states.shape[-1])
         poses = torch.as_tensor(camera.world_from_camera(flat[:, :3], flat[:, 6:10]), dtype=torch.float32)
-        raw = backend.score(renderer.render(poses, channels)).reshape(b - a, t, camera.height, camera.width)
+        frames = renderer.render(poses, channels, channels_only=channels is not None)  # the field reads channels only
+        raw = backend.score(frames).reshape(b - a, t, camera.height, camera.width)
         state = backend.reset(b - a)
         for k in range(t):
             state, images[a:b, k] = backend.colorize(state, raw[:, k])

@@ -79,8 +79,10 @@ class GsplatRenderer:
         self.background = torch.as_tensor(params.background, dtype=f32, device=dev)
         self.near = max(float(camera.near), float(params.near_plane))
 
-    def render(self, world_from_camera: torch.Tensor, channels: torch.Tensor | None = None) -> RenderOutput:
-        """world_from_camera: [B, 4, 4]; channels: [N, C] or None. Same outputs as TorchSplatRenderer.render."""
+    def render(self, world_from_camera: torch.Tensor, channels: torch.Tensor | None = None,
+               channels_only: bool = False) -> RenderOutput:
+        """world_from_camera: [B, 4, 4]; channels: [N, C] or None. Same outputs as TorchSplatRenderer.render;
+        channels_only is accepted and ignored (gsplat rasterises colour and channels in one pass anyway)."""
         check_render_inputs(world_from_camera, channels, self.num_gaussians)
         poses = world_from_camera.to(self.device, torch.float32)
         ch = None if channels is None else channels.to(self.device, torch.float32).contiguous()

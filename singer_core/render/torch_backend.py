@@ -128,20 +128,26 @@ class TorchSplatRenderer:
         self._sqrt_eps = math.sqrt(params.eps2d)
 
     # --- public API ------------------------------------------------------------------------
-    def render(self, world_from_camera: torch.Tensor, channels: torch.Tensor | None = None) -> RenderOutput:
+    def render(self, world_from_camera: torch.Tensor, channels: torch.Tensor | None = None,
+               channels_only: bool = False) -> RenderOutput:
         """world_from_camera: [B, 4, 4] (x_W = T x_C, OpenCV camera); channels: [N, C] or None.
 
         Returns RenderOutput with rgb [B, H, W, 3], depth [B, H, W] (camera z, m), alpha [B, H, W],
-        channels [B, H, W, C] (no background) on this renderer's device.
+        channels [B, H, W, C] (no background) on this renderer's device. channels_only: composite the channels
+        alone (rgb, depth and alpha come back None): what the semantic field reads, the same channel values bit
+        for bit (each feature is its own sum) for a sixth of the compositing's feature work.
         """
         check_render_inputs(world_from_camera, channels, self.num_gaussians)
         poses = world_from_camera.to(self.device, torch.float32)
         ch = None
         if channels is not None:
             ch = channels.to(self.device, torch.float32)[self._keep]
+        only = channels_only and ch is not None
         step = self.params.max_batch
-        parts = [self._render_chunk(poses[i : i + step], ch) for i in range(0, len(poses), step)]
-        feats = torch.cat(parts) if len(parts) != 1 else parts[0]  # [B, H, W, 5 + C]
+        parts = [self._render_chunk(poses[i : i + step], ch, only) for i in range(0, len(poses), step)]
+        feats = torch.cat(parts) if len(parts) != 1 else parts[0]  # [B, H, W, 5 + C] (only: [B, H, W, C])
+        if only:
+            return RenderOutput(rgb=None, depth=None, alpha=None, channels=feats.contiguous())
         alpha = feats[..., 4].contiguous()
         rgb = (feats[..., :3] + (1.0 - alpha)[..., None] * self.background).clamp_(0.0, 1.0)  # RenderOutput's range
         depth = feats[..., 3] / alpha.clamp_min(1e-10)
@@ -149,16 +155,17 @@ class TorchSplatRenderer:
         return RenderOutput(rgb=rgb, depth=depth, alpha=alpha, channels=channels_out)
 
     # --- pipeline ----------------------------------------------------------------------------
-    def _render_chunk(self, poses: torch.Tensor, ch: torch.Tensor | None) -> torch.Tensor:
-        """poses: [B, 4, 4] -> accumulated features [B, H, W, 5 + C] = (rgb, depth*w, alpha, channels)."""
+    def _render_chunk(self, poses: torch.Tensor, ch: torch.Tensor | None, only: bool = False) -> torch.Tensor:
+        """poses: [B, 4, 4] -> accumulated features [B, H, W, 5 + C] = (rgb, depth*w, alpha, channels), or with
+        `only` the channels alone [B, H, W, C]."""
         b = poses.shape[0]
-        n_feat = 5 + (0 if ch is None else ch.shape[1])
+        n_feat = ch.shape[1] if only else 5 + (0 if ch is None else ch.shape[1])
         ts, tx_n, ty_n = self.tile_size, self.tiles_x, self.tiles_y
         out = torch.zeros(b * ty_n * tx_n, ts * ts, n_feat, device=self.device)
         proj = self._project(poses)
         if proj is not None:
             bidx, gidx, u, v, z, conic, rx, ry = proj
-            feats = self._features(poses, bidx, gidx, z, ch)
+            feats = ch[gidx] if only else self._features(poses, bidx, gidx, z, ch)
             geom = torch.cat([u[:, None], v[:, None], conic, torch.log(self.opacities[gidx])[:, None]], dim=1)
             row, key = self._bin(bidx, u, v, rx, ry)
             if row.numel():

@@ -99,6 +99,20 @@ def test_counting_sort_bins_exactly_as_the_stable_sort(office, tile_size):
     assert bool((key[1:] >= key[:-1]).all())
 
 
+def test_channels_only_gives_the_same_channels(office):
+    """channels_only (what the semantic field renders) composites one feature instead of six: the same channel
+    values bit for bit on the numba path (each feature is its own sum), to rounding on the dense torch one."""
+    scene, cam, poses = office
+    ch = torch.rand(scene.num_gaussians, 1, generator=torch.Generator().manual_seed(3))
+    fast, ref = renderers(scene, cam)
+    only, full = fast.render(poses[:5], ch, channels_only=True), fast.render(poses[:5], ch)
+    assert only.rgb is None and only.depth is None and only.alpha is None and only.channels.shape == (5, *full.channels.shape[1:])
+    assert torch.equal(only.channels, full.channels) and float(full.channels.std()) > 0.01
+    np.testing.assert_allclose(ref.render(poses[:5], ch, channels_only=True).channels.numpy(), full.channels.numpy(),
+                               rtol=0, atol=1e-5)
+    assert fast.render(poses[:2], None, channels_only=True).rgb is not None  # nothing to render alone: everything
+
+
 # --- determinism ----------------------------------------------------------------------------------
 def test_batch_size_does_not_change_a_bit(office):
     scene, cam, poses = office
