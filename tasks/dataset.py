@@ -33,8 +33,9 @@ def _dataset_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
     return {"samples": ds.num_samples, "windows": ds.num_windows, "shards": parts, "part_shards": used}
 
 
-DATASET = Stage("dataset", "dataset manifest", "2", "dataset", "dataset", {"shard*": "shard"}, _dataset_body)
+DATASET = Stage("dataset", "dataset manifest", "3", "dataset", "dataset", {"shard*": "shard"}, _dataset_body)
 # dataset 2: SHA256SUMS of every file, per-part action bounds in the manifest
+# dataset 3: schema 2 (the source array); images stored without Blosc's bitshuffle (a third fewer bytes)
 
 
 def dataset_node(shards: list[Node], dataset: DatasetParams) -> Node:

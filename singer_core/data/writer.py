@@ -82,6 +82,13 @@ def _ensure_writable_dir(path: Path) -> None:
         ) from e
 
 
+def compressor(dtype: str | np.dtype, level: int) -> BloscCodec:
+    """Blosc zstd at `level`: byte shuffle for multi-byte types, none for bytes. (zarr's default for 1-byte types is
+    bitshuffle, which splits the turbo images' bit planes apart: 8.9 MB against 5.4 MB unshuffled for a quick-preset
+    part's images at level 5, and twice the CPU.)"""
+    return BloscCodec(cname="zstd", clevel=level, shuffle="noshuffle" if np.dtype(dtype).itemsize == 1 else "shuffle")
+
+
 def _write_arrays(
     group: zarr.Group, arrays: Mapping[str, np.ndarray], params: DatasetParams, shard_len: int
 ) -> None:
@@ -94,7 +101,7 @@ def _write_arrays(
             data=a,
             chunks=(params.steps, *trailing),
             shards=(shard_len, *trailing),
-            compressors=BloscCodec(cname="zstd", clevel=params.compression_level),
+            compressors=compressor(spec.dtype, params.compression_level),
             dimension_names=spec.dims,
             attributes={"description": spec.description, "columns": list(spec.columns)},
         )
@@ -290,7 +297,7 @@ def finalize_dataset(
         ends = np.arange(1, n // params.steps + 1, dtype=np.int64) * params.steps
         root.require_group("meta").create_array(
             "chunk_ends", data=ends, chunks=(max(len(ends), 1),), dimension_names=("window",),
-            compressors=BloscCodec(cname="zstd", clevel=params.compression_level),
+            compressors=compressor(ends.dtype, params.compression_level),
             attributes={"description": "cumulative end sample index of each window (exclusive)"},
         )
         write_sums(tmp)  # per-file sha256 (SHA256SUMS), for `singer verify` and `sha256sum -c`
@@ -315,7 +322,7 @@ def _copy_parts(
         dst = root.create_array(
             spec.name, shape=(n, *trailing), dtype=spec.dtype,
             chunks=(params.steps, *trailing), shards=(s, *trailing),
-            compressors=BloscCodec(cname="zstd", clevel=params.compression_level),
+            compressors=compressor(spec.dtype, params.compression_level),
             dimension_names=spec.dims, fill_value=0,
             attributes={"description": spec.description, "columns": list(spec.columns)},
         )

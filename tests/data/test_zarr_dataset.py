@@ -101,6 +101,9 @@ def test_round_trip_plain_zarr(dataset_path, expected):
         assert a.shards == (STEPS * PARAMS.shard_windows, *a.shape[1:])
         np.testing.assert_array_equal(a[...], expected[spec_name].astype(dtype))
     assert g["image"].shape == (n, 3, 24, 32) and g["semantic"].shape == (n, 24, 32) and g["state"].shape == (n, 10)
+    # Bytes unshuffled (bitshuffle scatters the images' bit planes: ~1.6x the bytes), multi-byte types byte-shuffled.
+    assert [(c.cname.value, c.clevel, c.shuffle.value) for k in ("image", "semantic") for c in g[k].compressors] == [
+        ("zstd", 3, "noshuffle"), ("zstd", 3, "shuffle")]
     np.testing.assert_array_equal(g["meta/chunk_ends"][...], np.arange(1, sum(SHARD_WINDOWS) + 1) * STEPS)
     attrs = g.attrs.asdict()
     assert attrs["schema_version"] == SCHEMA_VERSION and attrs["config"] == CONFIG
