@@ -113,7 +113,8 @@ def _record(future) -> dict | None:
 def peak_rss_line() -> str:
     """The run's peak resident memory: this process, and the largest of its finished child processes (Dask workers,
     compilers), from getrusage. A figure to watch as the data grows: generation streams rollout batches into shards,
-    so it should not grow with the number of branches."""
+    so it should not grow with the number of branches. (A child forked from this process counts the pages it
+    shared with it until it exec'd, so the child figure can echo this process's size.)"""
     own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
     kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
     return f"peak RSS: {own:,.0f} MiB this process, {kids:,.0f} MiB largest finished child process"
