@@ -10,6 +10,7 @@ import numpy as np
 import torch
 
 from singer_core.data import DatasetParams, ShardWriter
+from singer_core.errors import SingerError
 from singer_core.perception.factory import make_backend, perceive_sequences, render_camera
 from singer_core.perception.params import PerceptionParams
 from singer_core.render import RenderParams, make_renderer
@@ -156,7 +157,7 @@ def shard_node(scene: Node, centroid: Node, rollouts: Node, perceive_in: dict, d
     CLIPSeg weights); rollouts: any stage whose output folder holds `rollouts.npz` (`tasks.rollouts.load_rollouts`);
     source: 0 for expert rollouts, k for DAgger round k."""
     if int(source) < 0:
-        raise ValueError(f"shard source must be >= 0 (0 = expert, k = DAgger round k), got {source}")
+        raise SingerError(f"shard source must be >= 0 (0 = expert, k = DAgger round k), got {source}; a bug in the plan")
     inputs = {**perceive_in, "dataset": dataset, "ids": {"scene": scene_name, "query": query},
               "action_low": list(action_low), "action_high": list(action_high), "source": int(source),
               "rollouts_stage": rollouts.name}

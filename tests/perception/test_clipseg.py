@@ -21,7 +21,7 @@ import zarr
 from typer.testing import CliRunner
 
 from singer_core.data import DatasetParams, SingerDataset, finalize_dataset
-from singer_core.errors import ConfigError
+from singer_core.errors import ConfigError, SingerError
 from singer_core.perception import RunningNormalizer, heatmap
 from singer_core.perception.clipseg import CLIPSegBackend, CLIPSegParams, check_weights, load_clipseg
 from singer_core.perception.clipseg_onnx import INPUT_NAMES, OUTPUT_NAME, CLIPSegOnnx, export_onnx, onnx_parity
@@ -298,7 +298,7 @@ def test_stage_key_follows_backend_and_weights_content_not_paths(weights, tmp_pa
             key(S.perceive_inputs(cam, rp, params(weights, render_scale=3), tmp_path)),
             key(n_sem.inputs, source=1)}
     assert len(keys) == 6
-    with pytest.raises(ValueError, match="source must be >= 0"):
+    with pytest.raises(SingerError, match="source must be >= 0"):
         shard(n_sem.inputs, source=-1)
 
 
