@@ -64,6 +64,15 @@ class Plan:
         return self.learning[-1]
 
     @functools.cached_property
+    def state_learning(self) -> list[Node]:
+        """[state command policy, its ONNX export] when eval.controllers lists policy_state, else []: the command head
+        on the true body-frame goal, trained beside the vision one from the same history encoder and dataset."""
+        if "policy_state" not in self.cfg.eval.controllers:
+            return []
+        return TR.state_chain_nodes(self.dataset, self.learning[0], [(t.scene_name, t.query, t.centroid)
+                                                                     for t in self.targets], self.cfg.train)
+
+    @functools.cached_property
     def evaluation(self) -> list[Node]:
         """[one node per split, in eval.splits order, then the report]."""
         cfg = self.cfg
@@ -74,7 +83,8 @@ class Plan:
                                [self.tree_chain(scenes[t.scene], t.scene, t.query) for t in s.targets], cfg.eval,
                                cfg.baseline,
                                cfg.semantics, cfg.drone, cfg.camera, cfg.render, cfg.sim, cfg.perception,
-                               cfg.randomization, cfg.runtime, cfg.expert, cfg.tree_expert, cfg.trajectory)
+                               cfg.randomization, cfg.runtime, cfg.expert, cfg.tree_expert, cfg.trajectory,
+                               state_chain=self.state_learning)
                   for s in cfg.eval.splits]
         return [*splits, E.report_node(splits, self.onnx, scenes, cfg.sim.goal_radius, cfg.drone.control_hz)]
 
@@ -104,7 +114,7 @@ class Plan:
 
     def nodes(self) -> list[Node]:
         """The whole DAG, upstream first, without duplicates."""
-        return _unique([*self.generation(), *self.learning, *self.evaluation_nodes()])
+        return _unique([*self.generation(), *self.learning, *self.state_learning, *self.evaluation_nodes()])
 
 
 def _unique(nodes: list[Node]) -> list[Node]:

@@ -10,10 +10,10 @@ from tasks.planning import TRAJECTORIES, TREE
 from tasks.rollouts import ROLLOUTS
 from tasks.scene import CENTROID, SCENE
 from tasks.stage import Stage
-from tasks.training import ONNX, TRAIN_COMMAND, TRAIN_HISTORY
+from tasks.training import ONNX, ONNX_STATE, TRAIN_COMMAND, TRAIN_COMMAND_STATE, TRAIN_HISTORY
 
 STAGES: tuple[Stage, ...] = (SCENE, CENTROID, TREE, TRAJECTORIES, ROLLOUTS, PERCEIVE, SHARD, DATASET, TRAIN_HISTORY,
-                             TRAIN_COMMAND, ONNX, EVALUATE_SPLIT, REPORT)
+                             TRAIN_COMMAND, ONNX, TRAIN_COMMAND_STATE, ONNX_STATE, EVALUATE_SPLIT, REPORT)
 BY_NAME: dict[str, Stage] = {s.name: s for s in STAGES}
 
 

@@ -14,6 +14,7 @@ from singer_core.control.baseline import BaselineParams
 from singer_core.control.mpc import MPCParams
 from singer_core.control.tree_expert import TreeExpertParams
 from singer_core.dynamics import DroneParams
+from singer_core.errors import ConfigError
 from singer_core.evaluation.closed_loop import EvalParams, EvalSplit
 from singer_core.perception.params import PerceptionParams
 from singer_core.planning.trajectory import TrajectoryParams
@@ -32,6 +33,7 @@ from tasks.stage import Node, Stage, StageContext, drop, node, run_stage
 def _split_slice(inputs: dict) -> dict:
     out = {**inputs, "eval": drop(inputs["eval"], "splits")}  # the other splits are not this one's business
     out.pop("tree_chains", None)  # upstream nodes: their keys are the node's upstream already
+    out.pop("state_chain", None)
     if "expert" in out:
         out["expert"] = drop(inputs["expert"], "codegen", "codegen_flags", "compiler", "cache_dir")  # how, not what
     return out
@@ -54,6 +56,18 @@ def _expert(ctx: StageContext, n: Node):
     return ExpertController(expert, trees, inp["sim"].collision_min_opacity)
 
 
+def _state_policy(ctx: StageContext, n: Node):
+    """The policy_state rung: the state policy's ONNX through the on-board runtime, fed the true body-frame goal."""
+    from singer_core.evaluation import StatePolicyController
+    from singer_core.policy.export import onnx_session
+    from singer_core.policy.runtime import PolicyRuntime
+
+    for m in n.inputs["state_chain"]:  # normally run before (they are in the plan); `singer evaluate` alone trains them
+        run_stage(m, ctx)
+    return StatePolicyController(PolicyRuntime(onnx_session(ctx.input(n, "onnx_state") / "policy.onnx"),
+                                               n.inputs["runtime"]))
+
+
 def _split_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
     """Fly one split's trials with every controller of eval.controllers on the same starts and θ; trials.json /
     trials.npz in the stage folder. The expert flies apart, holding the CasADi lock (its MPC is not thread-safe)."""
@@ -74,6 +88,8 @@ def _split_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
             scenes[t.scene] = get_scene(inp["scenes"][t.scene], ctx)
         tasks.append(prepare_task(scenes[t.scene], t.query, encoder, inp["semantics"]))
     controllers = {}
+    if "policy_state" in wanted:
+        controllers["policy_state"] = _state_policy(ctx, n)
     if "policy" in wanted:
         controllers["policy"] = PolicyController(PolicyRuntime(onnx_session(ctx.input(n, "onnx") / "policy.onnx"),
                                                                inp["runtime"]))
@@ -98,8 +114,8 @@ def _split_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
 EVALUATE_SPLIT = Stage(
     "evaluate_split", "evaluate split", "2", "evaluation",
     "eval (without splits), the split, its scenes' specs, baseline, semantics, drone, camera, render, sim, perception, "
-    "randomization, runtime; with the expert rung also expert, tree_expert, trajectory",
-    {"onnx": "onnx", "tree:*": "tree"}, _split_body, _split_slice)
+    "randomization, runtime; with the expert rung also expert, tree_expert, trajectory; with policy_state its policy",
+    {"onnx": "onnx", "onnx_state": "onnx_state", "tree:*": "tree"}, _split_body, _split_slice)
 # evaluate_split 2: the controller ladder (eval.controllers), the expert over each target's tree
 
 
@@ -111,9 +127,10 @@ def split_node(onnx: Node, split: EvalSplit, scenes: dict[str, SceneParams], tre
                baseline: BaselineParams, semantics: SemanticsParams, drone: DroneParams, camera: CameraParams,
                render: RenderParams, sim: SimParams, perception: PerceptionParams, randomization: RandomizationParams,
                runtime: RuntimeParams, expert: MPCParams, tree_expert: TreeExpertParams,
-               trajectory: TrajectoryParams) -> Node:
+               trajectory: TrajectoryParams, state_chain: list[Node] | None = None) -> Node:
     """scenes: the spec of every scene the split flies in, by name; trees: each target's [scene, centroid, tree] nodes,
-    in target order (the expert rung's; unused and left out of the key without it)."""
+    in target order (the expert rung's; unused and left out of the key without it); state_chain: [state command
+    policy, its ONNX export] (the policy_state rung's; needed with it, else left out of the key)."""
     inputs = {"eval": eval_params, "baseline": baseline, "semantics": semantics, "drone": drone, "camera": camera,
               "render": render, "sim": sim, "perception": perception, "randomization": randomization,
               "runtime": runtime, "split": split, "scenes": scenes}
@@ -121,6 +138,11 @@ def split_node(onnx: Node, split: EvalSplit, scenes: dict[str, SceneParams], tre
     if "expert" in eval_params.controllers:
         inputs |= {"expert": expert, "tree_expert": tree_expert, "trajectory": trajectory, "tree_chains": trees}
         ups |= {tree_role(i): chain[-1] for i, chain in enumerate(trees)}
+    if "policy_state" in eval_params.controllers:
+        if not state_chain:
+            raise ConfigError("eval.controllers lists policy_state but the plan made no state policy chain for it")
+        inputs |= {"state_chain": state_chain}
+        ups |= {"onnx_state": state_chain[-1]}
     return node(EVALUATE_SPLIT, inputs, f"split {split.name}", **ups)
 
 

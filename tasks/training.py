@@ -1,5 +1,9 @@
 """Training stages: history encoder -> command policy -> ONNX export, each tracked as an MLflow run in the
-project's store (only when it actually computes), nested under the pipeline's run, with the dataset as its input."""
+project's store (only when it actually computes), nested under the pipeline's run, with the dataset as its input.
+
+Beside them, for the evaluation's `policy_state` rung: the state command policy (the same history encoder's
+checkpoint, the command head on the true body-frame goal, the goals from the training targets' centroid stages)
+and its ONNX export. A diagnostic rung: its stages log no MLflow runs of their own."""
 
 from __future__ import annotations
 
@@ -10,6 +14,7 @@ from pathlib import Path
 from singer_core.data import DatasetError, VerifyReport, verify_dataset
 from singer_core.policy.train import TrainParams
 from tasks.faults import fault_point
+from tasks.scene import load_centroid
 from tasks.stage import Node, Stage, StageContext, node
 from tasks.tracking import log_dataset, mlflow_run
 
@@ -85,7 +90,7 @@ def _onnx_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
     path = export_onnx(model, Path(tmp) / "policy.onnx")
     rep = onnx_parity_and_latency(model, path, batch=4, iters=50, warmup=5, seed=0, threads=1, tol=1e-4)
     summary = {k: v for k, v in dataclasses.asdict(rep).items() if isinstance(v, (int, float, bool, str))}
-    run_id = ctx.store.record(TRAIN_COMMAND.name, n.upstream["command"])["summary"].get("mlflow_run_id")
+    run_id = ctx.store.record(n.stage.upstream_stage("command"), n.upstream["command"])["summary"].get("mlflow_run_id")
     if run_id:
         with mlflow.start_run(run_id=run_id):
             mlflow.log_artifact(str(path), artifact_path="onnx")
@@ -102,3 +107,42 @@ ONNX = Stage("onnx", "ONNX export", "1", "training", "nothing (the trained polic
 
 def onnx_node(command: Node) -> Node:
     return node(ONNX, {}, "ONNX export", command=command)
+
+
+# --- the state-input command policy (the policy_state rung) -------------------------------------
+def centroid_role(i: int) -> str:
+    return f"centroid:{i}"
+
+
+def _state_train_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
+    """Stage 2 of the state variant from the vision chain's history encoder; goals: each training target's located
+    centroid, by (scene name, query) as the dataset's manifest names them."""
+    from singer_core.policy.train import train as fit
+
+    report = _verified(ctx, n)
+    goals = {(scene, query): load_centroid(ctx.input(n, centroid_role(i)))[0].tolist()
+             for i, (scene, query) in enumerate(n.inputs["targets"])}
+    result = fit(report.path, n.inputs["train"], tmp, ctx.device, stages=("command",),
+                 history_checkpoint=ctx.input(n, "history") / "history.pt", goals=goals)
+    (Path(tmp) / "history.json").write_text(json.dumps(result.history, indent=1))
+    return {"best_val_loss": result.best_val_loss["command"], "samples_per_s": result.samples_per_s,
+            "train_samples": result.num_train_samples, "val_samples": result.num_val_samples,
+            "goals": {f"{s} / {q}": [round(v, 4) for v in c] for (s, q), c in goals.items()}}
+
+
+TRAIN_COMMAND_STATE = Stage("train_command_state", "train state command policy", "1", "training",
+                            "train, the training targets' scene and query names",
+                            {"dataset": "dataset", "history": "train_history", "centroid:*": "centroid"},
+                            _state_train_body)
+ONNX_STATE = Stage("onnx_state", "state policy ONNX export", "1", "training", "nothing (the trained policy only)",
+                   {"command": "train_command_state"}, _onnx_body)
+
+
+def state_chain_nodes(dataset: Node, history: Node, targets: list[tuple[str, str, Node]],
+                      train: TrainParams) -> list[Node]:
+    """[state command policy, its ONNX export]; targets: (scene name, query, centroid node) of every training
+    target, in the plan's order."""
+    ups = {centroid_role(i): c for i, (_, _, c) in enumerate(targets)}
+    command = node(TRAIN_COMMAND_STATE, {"train": train, "targets": [[s, q] for s, q, _ in targets]},
+                   "state command policy", dataset=dataset, history=history, **ups)
+    return [command, node(ONNX_STATE, {}, "state policy ONNX export", command=command)]

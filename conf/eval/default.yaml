@@ -28,4 +28,4 @@ still_rate: 0.1            # rad/s; ... and this turn rate ...
 still_time_s: 2.0          # ... for this long
 seed: 0                    # root seed of starts and theta (per split and target)
 video_trials: 2            # trials per split and controller kept for rollouts.mp4
-controllers: [expert, policy, baseline]  # the ladder on the same trials: privileged tree expert (the ceiling), vision policy, baseline
+controllers: [expert, policy_state, policy, baseline]  # the ladder on the same trials: privileged tree expert (the ceiling), command head on the true goal (no perception), vision policy, baseline

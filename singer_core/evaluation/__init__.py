@@ -2,7 +2,8 @@
 
 `closed_loop` flies controllers (the SV-Net runtime through `PolicyController`, the classical
 baseline) on on-board observations only, and privileged ones (`expert.ExpertController`, the tree
-expert: the ceiling rung) on the true state too; `dagger` flies the β-mixture of expert and policy and
+expert: the ceiling rung; `state_policy.StatePolicyController`, the command head on the true body-frame goal)
+on the true state too; `dagger` flies the β-mixture of expert and policy and
 labels what it visited with the expert; `metrics` turns trials into rates; `report` writes the
 JSON, markdown table, figures and video (it imports matplotlib and imageio lazily); `trials_io` keeps
 flown trials on disk between the per-split stages and the report.
@@ -48,6 +49,7 @@ from singer_core.evaluation.report import (
     write_report,
     write_video,
 )
+from singer_core.evaluation.state_policy import StatePolicyController
 from singer_core.evaluation.trials_io import load_trials, save_trials
 
 __all__ = [
@@ -73,6 +75,7 @@ __all__ = [
     "PrivilegedController",
     "Rate",
     "ReportError",
+    "StatePolicyController",
     "TrialResult",
     "classify",
     "dagger_batch",

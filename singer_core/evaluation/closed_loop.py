@@ -50,9 +50,9 @@ from singer_core.sim import SimParams, Simulator, find_viewpoint
 from singer_core.sim.rollouts import RandomizationParams
 
 OBS_KEYS = ("t", "altitude", "velocity", "quat", "semantic", "image")
-# The evaluation ladder, on the same trials: the privileged tree expert (the ceiling of imitation), the vision policy,
-# the classical baseline.
-CONTROLLERS = ("expert", "policy", "baseline")
+# The evaluation ladder, on the same trials: the privileged tree expert (the ceiling of imitation), the command head fed
+# the true body-frame goal instead of vision (control learning without perception), the vision policy, the baseline.
+CONTROLLERS = ("expert", "policy_state", "policy", "baseline")
 PRIVILEGED_KEYS = ("state", "theta", "target", "active")
 OUTCOMES = ("goal", "within_1m", "beyond_1m", "not_in_view", "collision")
 SUCCESS_OUTCOMES = ("goal", "within_1m", "beyond_1m")
@@ -170,7 +170,7 @@ class EvalParams:
     still_time_s: float = 2.0
     seed: int = 0
     video_trials: int = 2
-    controllers: list[str] = field(default_factory=lambda: ["expert", "policy", "baseline"])
+    controllers: list[str] = field(default_factory=lambda: ["expert", "policy_state", "policy", "baseline"])
 
     def __post_init__(self) -> None:
         bad = [c for c in self.controllers if c not in CONTROLLERS]

@@ -10,18 +10,21 @@ items equal `WindowBatches`' exactly and that the step's output equals `SVNet.fo
 
     item m:  history [15K] f32, onboard [8] f32, theta [2] f32, action [4] f32   (WindowBatches' values)
              image   [H/p, W/p, 3]  sums of p x p uint8 pixels, pixel-major (batches come out channels-last)
+             goal    [3] f32 the (scene, query)'s centroid in the body frame, m (only for the state variant)
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from singer_core.data import SingerDataset, WindowDataset
+from singer_core.errors import SingerError, require
 from singer_core.policy.features import history_delta_steps, history_dim, history_features, onboard_from_state
+from singer_core.policy.state_input import goal_in_body
 
 FEATURE_CHUNK = 16384  # items per vectorised feature pass: bounds the float64 temporaries, not a tunable
 
@@ -55,6 +58,7 @@ class ItemTensors:
     image: [M, H/p, W/p, 3] pixel-block sums (uint8 for p = 1, else int16/int32); pool: p
     counted: item indices whose full-size images went into `image_counts`; image_counts: [3, 256] int64
         histogram of their pixel values per channel (the exact image statistics of the training split)
+    goal: [M, 3] float32 body-frame goal m (`goal_table`), or None when no centroids were given
     """
 
     items: WindowDataset
@@ -66,14 +70,17 @@ class ItemTensors:
     pool: int
     counted: np.ndarray
     image_counts: np.ndarray
+    goal: torch.Tensor | None = None
 
     @classmethod
     def build(cls, ds: SingerDataset, steps: int, pool: int, count: np.ndarray | None = None,
-              items: WindowDataset | None = None, images: bool = True) -> ItemTensors:
+              items: WindowDataset | None = None, images: bool = True,
+              goals: Mapping[tuple[str, str], Sequence[float]] | None = None) -> ItemTensors:
         """Read `ds` once into item tensors.
 
         count: item indices to histogram the images of (None: all); items: `ds`'s items if already made
         images: False keeps no image table (stage 1 needs only the histogram); `image` is then [M, 0, 0, 3]
+        goals: (scene name, query) -> centroid [3] world m of every target in `ds`: builds the `goal` table
         """
         items = items if items is not None else WindowDataset(ds, None, history_delta_steps(steps))
         delta = {k: np.asarray(v, dtype=np.int64) for k, v in history_delta_steps(steps).items()}
@@ -90,10 +97,11 @@ class ItemTensors:
             onboard[a:a + len(anc)] = ob[:, -1]
         counted = np.arange(m, dtype=np.int64) if count is None else np.asarray(count, dtype=np.int64)
         image, counts = _image_table(ds, anchors, pool, counted, images)
+        goal = None if goals is None else torch.from_numpy(goal_table(ds, anchors, arrays["state"][anchors], goals))
         return cls(items=items, history=torch.from_numpy(history), onboard=torch.from_numpy(onboard),
                    theta=torch.from_numpy(np.ascontiguousarray(arrays["theta"][anchors], np.float32)),
                    action=torch.from_numpy(np.ascontiguousarray(arrays["action"][anchors], np.float32)),
-                   image=torch.from_numpy(image), pool=pool, counted=counted, image_counts=counts)
+                   image=torch.from_numpy(image), pool=pool, counted=counted, image_counts=counts, goal=goal)
 
     def __len__(self) -> int:
         return len(self.history)
@@ -101,7 +109,25 @@ class ItemTensors:
     @property
     def nbytes(self) -> int:
         return sum(t.numel() * t.element_size() for t in (self.history, self.onboard, self.theta, self.action,
-                                                          self.image))
+                                                          self.image, self.goal) if t is not None)
+
+
+def goal_table(ds: SingerDataset, anchors: np.ndarray, state: np.ndarray,
+               goals: Mapping[tuple[str, str], Sequence[float]]) -> np.ndarray:
+    """[M, 3] float32: each anchor's target centroid in its body frame (`goal_in_body`).
+
+    state: [M, 10] the anchors' true states; goals: (scene name, query) -> centroid [3] world m. The dataset's
+    scene_id / query_id map to names through its manifest (`ds.scenes`, `ds.queries`).
+    """
+    ids = ds.load(("scene_id", "query_id"))
+    sid, qid = ids["scene_id"][anchors], ids["query_id"][anchors]
+    centroid = np.full((len(anchors), 3), np.nan)
+    for s, q in np.unique(np.stack([sid, qid], axis=1), axis=0):
+        name = (ds.scenes[int(s)], ds.queries[int(q)])
+        require(name in goals, SingerError, f"{ds.path}: samples of query '{name[1]}' in scene '{name[0]}' but no "
+                f"centroid was given for it (got {sorted(goals)}); pass every training target's centroid stage")
+        centroid[(sid == s) & (qid == q)] = np.asarray(goals[name], np.float64)
+    return goal_in_body(state, centroid)
 
 
 def _image_table(ds: SingerDataset, anchors: np.ndarray, pool: int, counted: np.ndarray,

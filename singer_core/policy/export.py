@@ -4,6 +4,7 @@ Graph: inputs history [B, 15K] float32, image [B, 3, H, W] uint8 (or float32 0..
 float32 -> command [B, 4] float32 [normalized thrust, ω body rad/s]; B is dynamic. The normalisation
 buffers are folded in, so the graph takes raw physical inputs. The model config and the training
 mean command travel as ONNX metadata (`singer.config`, `singer.action_mean`) for the runtime.
+The state variant (`StateSVNet`) takes goal [B, 3] float32 (body-frame goal m) in place of the image.
 """
 
 from __future__ import annotations
@@ -21,10 +22,12 @@ import torch
 
 from singer_core.errors import SingerError, require
 from singer_core.policy.features import ONBOARD_DIM, history_dim
+from singer_core.policy.state_input import GOAL_DIM
 from singer_core.policy.svnet import SVNet
 from singer_core.threads import torch_threads
 
 INPUT_NAMES = ("history", "image", "onboard")
+STATE_INPUT_NAMES = ("history", "goal", "onboard")
 OUTPUT_NAME = "command"
 IMAGE_DTYPES = ("uint8", "float32")
 
@@ -33,8 +36,13 @@ class ExportError(SingerError):
     """The policy cannot be exported or the exported graph disagrees with PyTorch."""
 
 
+def input_names(model: SVNet) -> tuple[str, ...]:
+    """The graph's (and `forward`'s) inputs in order: INPUT_NAMES, or STATE_INPUT_NAMES for the state variant."""
+    return STATE_INPUT_NAMES if model.cfg.command_input == "state" else INPUT_NAMES
+
+
 def example_inputs(model: SVNet, batch: int, seed: int = 0, image_dtype: str = "uint8") -> dict[str, np.ndarray]:
-    """Random raw inputs of the model's shapes: history/onboard around the training statistics."""
+    """Random raw inputs of the model's shapes: history/onboard (and goal) around the training statistics."""
     rng = np.random.default_rng(seed)
     cfg = model.cfg
 
@@ -43,6 +51,9 @@ def example_inputs(model: SVNet, batch: int, seed: int = 0, image_dtype: str = "
         std = getattr(model, f"{name}_std").detach().cpu().numpy()
         return (mean + std * rng.standard_normal((batch, dim))).astype(np.float32)
 
+    if cfg.command_input == "state":
+        return {"history": around("history", history_dim(cfg.history_steps)), "goal": around("goal", GOAL_DIM),
+                "onboard": around("onboard", ONBOARD_DIM)}
     image = rng.integers(0, 256, size=(batch, 3, cfg.image_height, cfg.image_width), dtype=np.uint8)
     return {"history": around("history", history_dim(cfg.history_steps)),
             "image": image if image_dtype == "uint8" else image.astype(np.float32),
@@ -60,10 +71,11 @@ def export_onnx(model: SVNet, path: str | os.PathLike[str], image_dtype: str = "
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     tmp = p.with_name(f".{p.name}.tmp")
-    dyn = {k: {0: "batch"} for k in (*INPUT_NAMES, OUTPUT_NAME)}
+    names = input_names(m)
+    dyn = {k: {0: "batch"} for k in (*names, OUTPUT_NAME)}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the TorchScript exporter is deprecated; onnxscript is not a dependency
-        torch.onnx.export(m, tuple(ex[k] for k in INPUT_NAMES), str(tmp), input_names=list(INPUT_NAMES),
+        torch.onnx.export(m, tuple(ex[k] for k in names), str(tmp), input_names=list(names),
                           output_names=[OUTPUT_NAME], dynamic_axes=dyn, opset_version=opset, dynamo=False)
     proto = onnx.load(str(tmp))
     for key, value in (("singer.config", json.dumps(m.cfg.to_dict())),
@@ -129,14 +141,15 @@ def onnx_parity_and_latency(
     sess = onnx_session(onnx_path, threads)
     dtype = {"tensor(uint8)": "uint8"}.get(sess.get_inputs()[1].type, "float32")
     feeds = example_inputs(m, batch, seed, dtype)
+    names = input_names(m)
     with torch.no_grad():
-        ref = m(*(torch.from_numpy(feeds[k]) for k in INPUT_NAMES)).numpy()
+        ref = m(*(torch.from_numpy(feeds[k]) for k in names)).numpy()
     got = sess.run([OUTPUT_NAME], feeds)[0]
     diff = float(np.abs(got - ref).max())
     if tol is not None and not diff <= tol:
         raise ExportError(f"{onnx_path}: ONNX output differs from PyTorch by {diff:.3g} > {tol:.3g}; re-export")
     one = {k: v[:1] for k, v in feeds.items()}
-    one_t = tuple(torch.from_numpy(one[k]) for k in INPUT_NAMES)
+    one_t = tuple(torch.from_numpy(one[k]) for k in names)
     with torch_threads(threads), torch.inference_mode():
         t_torch = _latency_ms(lambda: m(*one_t), iters, warmup)
     t_onnx = _latency_ms(lambda: sess.run([OUTPUT_NAME], one), iters, warmup)

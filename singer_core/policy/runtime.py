@@ -9,6 +9,9 @@ Per policy step (20 Hz) for B drones:
 3. the policy (a torch `SVNet` or an onnxruntime session of its export) -> command u [B, 4].
 4. `record`: push u as the previous command of the next step.
 
+A state-input policy (`StateSVNet`, the `policy_state` rung) runs the same loop, rates and history but
+reads `step(..., goal=)`, the true body-frame goal [B, 3], where the vision policy reads the latest image.
+
 `step` does all four. State is an explicit `RuntimeState` passed in and out; the runtime object
 holds only the policy and parameters. Before K samples exist, the buffer is padded with the first
 sample (dt = 1/control_hz, no motion) and `initial_command` (default: the training mean command).
@@ -28,6 +31,7 @@ from singer_core.errors import ConfigError, SingerError, require
 from singer_core.perception import NormalizerState, RunningNormalizer, turbo
 from singer_core.perception.clock import advance, perception_due
 from singer_core.policy.features import ONBOARD_DIM, PolicyInputs, onboard_from_state, policy_inputs
+from singer_core.policy.state_input import GOAL_DIM
 from singer_core.policy.svnet import SVNet, SVNetParams
 
 
@@ -94,7 +98,9 @@ class _OnnxPolicy:
         self.action_mean = np.asarray(json.loads(meta["singer.action_mean"]), dtype=np.float32)
         self.float_image = session.get_inputs()[1].type != "tensor(uint8)"
 
-    def __call__(self, x: PolicyInputs) -> np.ndarray:
+    def __call__(self, x: PolicyInputs, goal: np.ndarray | None = None) -> np.ndarray:
+        if goal is not None:
+            return self.session.run(["command"], {"history": x.history, "goal": goal, "onboard": x.onboard})[0]
         image = x.image.astype(np.float32) if self.float_image else x.image
         return self.session.run(["command"], {"history": x.history, "image": image, "onboard": x.onboard})[0]
 
@@ -107,8 +113,10 @@ class _TorchPolicy:
         self.device = next(model.parameters()).device
 
     @torch.no_grad()
-    def __call__(self, x: PolicyInputs) -> np.ndarray:
-        return self.model(**x.to_torch(self.device)).cpu().numpy()
+    def __call__(self, x: PolicyInputs, goal: np.ndarray | None = None) -> np.ndarray:
+        t = x.to_torch(self.device)
+        second = t["image"] if goal is None else torch.from_numpy(goal).to(self.device)
+        return self.model(t["history"], second, t["onboard"]).cpu().numpy()
 
 
 class PolicyRuntime:
@@ -199,8 +207,19 @@ class PolicyRuntime:
         return replace(state, prev_u=np.concatenate([state.prev_u[:, 1:], u[:, None]], axis=1))
 
     def step(self, state: RuntimeState, onboard_obs: np.ndarray, semantic_frame: np.ndarray | None,
-             t: float | np.ndarray) -> tuple[RuntimeState, np.ndarray]:
-        """One control step -> (new state, command u [B, 4] [normalized thrust, ω body rad/s])."""
+             t: float | np.ndarray, goal: np.ndarray | None = None) -> tuple[RuntimeState, np.ndarray]:
+        """One control step -> (new state, command u [B, 4] [normalized thrust, ω body rad/s]).
+
+        goal: [B, 3] body-frame goal m (`state_input.goal_in_body`), for a state-input policy only (and required there)
+        """
+        state_input = self.cfg.command_input == "state"
+        if state_input:
+            require(goal is not None and np.shape(goal) == (state.batch, GOAL_DIM), PolicyRuntimeError,
+                    f"a state-input policy needs goal [B={state.batch}, 3] (body-frame goal m) at every step, got "
+                    f"{None if goal is None else np.shape(goal)}")
+            goal = np.ascontiguousarray(goal, dtype=np.float32)
+        else:
+            require(goal is None, PolicyRuntimeError, "goal is for a state-input policy; this one reads the heatmap")
         state = self.observe(state, onboard_obs, semantic_frame, t)
-        u = np.asarray(self.policy(self.inputs(state)), dtype=np.float32)
+        u = np.asarray(self.policy(self.inputs(state), goal), dtype=np.float32)
         return self.record(state, u), u

@@ -5,6 +5,10 @@
     [altitude, q] ─────────────────────────────┴► MLP (512, 256) ─► vision f [B, 128]
     [altitude, v, q] ⊕ z ⊕ f ─► MLP (100, 100) ─► u = [normalized thrust, ω body rad/s]  (stage 2)
 
+`StateSVNet` (command_input "state", the evaluation's `policy_state` rung) is the same network with f
+replaced by the goal's true position in the body frame g [B, 3] (`state_input.goal_in_body`): no vision
+encoder, the same history encoder and command head, so it separates learning the control from perceiving.
+
 Normalisation statistics of the training split live in buffers, so `forward` (and the exported ONNX
 graph) takes raw physical inputs and returns raw commands. Checkpoints are `torch.save` of a dict of
 plain types and tensors (state_dict + JSON-able config) that loads with `weights_only=True`.
@@ -23,12 +27,14 @@ from torch import nn
 
 from singer_core.errors import ConfigError, SingerError, require
 from singer_core.policy.features import ONBOARD_DIM, history_dim
+from singer_core.policy.state_input import GOAL_DIM
 
 CHECKPOINT_FORMAT = "singer-svnet"
 CHECKPOINT_VERSION = 1
 THETA_DIM = 2
 ACTION_DIM = 4
 STD_FLOOR = 1e-3  # a feature constant over the training set is centred, not blown up
+COMMAND_INPUTS = ("vision", "state")  # what the command head reads besides onboard and z: SVNet / StateSVNet
 
 
 class CheckpointError(SingerError):
@@ -79,14 +85,18 @@ class SVNetArch:
 
 @dataclass(frozen=True)
 class SVNetParams(SVNetArch):
-    """Architecture of SV-Net (everything a checkpoint must agree on, plus dropout): `SVNetArch` + image size."""
+    """Architecture of SV-Net (everything a checkpoint must agree on, plus dropout): `SVNetArch` + image size
+    and command_input: "vision" (SVNet, the heatmap's feature) or "state" (StateSVNet, the true body-frame goal)."""
 
     image_height: int = 72
     image_width: int = 128
+    command_input: str = "vision"
 
     def __post_init__(self) -> None:
         for key in ("image_height", "image_width"):
             require(getattr(self, key) >= 1, ConfigError, f"dataset.{key} must be >= 1, got {getattr(self, key)}")
+        require(self.command_input in COMMAND_INPUTS, ConfigError,
+                f"command_input must be one of {list(COMMAND_INPUTS)}, got {self.command_input!r}")
         super().__post_init__()
 
     def to_dict(self) -> dict[str, Any]:
@@ -172,25 +182,36 @@ class VisionEncoder(nn.Module):
 
 
 class SVNet(nn.Module):
-    """The full policy; see the module docstring. Submodules: history, theta_head, vision, command."""
+    """The full policy; see the module docstring. Submodules: history, theta_head, vision, command.
+
+    `StateSVNet` subclasses it with vision None and a goal input in place of the image (`make_svnet` picks by
+    cfg.command_input)."""
+
+    command_input = "vision"
 
     def __init__(self, cfg: SVNetParams) -> None:
         super().__init__()
+        require(cfg.command_input == self.command_input, CheckpointError,
+                f"{type(self).__name__} reads command_input {self.command_input!r}, the config says "
+                f"{cfg.command_input!r}; build it with make_svnet(cfg)")
         self.cfg = cfg
         hd = history_dim(cfg.history_steps)
+        vision = cfg.command_input == "vision"
         self.history = mlp([hd, *cfg.history_hidden, cfg.latent_dim])
         self.theta_head = nn.Linear(cfg.latent_dim, THETA_DIM)
-        self.vision = VisionEncoder(cfg)
-        self.command = mlp([ONBOARD_DIM + cfg.latent_dim + cfg.vision_dim, *cfg.command_hidden, ACTION_DIM],
-                           cfg.dropout)
-        for name, dim in (("history", hd), ("onboard", ONBOARD_DIM), ("image", 3), ("theta", THETA_DIM),
-                          ("action", ACTION_DIM)):
-            self.register_buffer(f"{name}_mean", torch.zeros(dim))
-            self.register_buffer(f"{name}_std", torch.ones(dim))
+        self.vision = VisionEncoder(cfg) if vision else None
+        feature = cfg.vision_dim if vision else GOAL_DIM
+        self.command = mlp([ONBOARD_DIM + cfg.latent_dim + feature, *cfg.command_hidden, ACTION_DIM], cfg.dropout)
+        self.normalized = ("history", "onboard", "image" if vision else "goal", "theta", "action")
+        dims = {"history": hd, "onboard": ONBOARD_DIM, "image": 3, "goal": GOAL_DIM, "theta": THETA_DIM,
+                "action": ACTION_DIM}
+        for name in self.normalized:
+            self.register_buffer(f"{name}_mean", torch.zeros(dims[name]))
+            self.register_buffer(f"{name}_std", torch.ones(dims[name]))
 
     # -- normalisation ---------------------------------------------------------------------------
     def set_normalization(self, stats: dict[str, tuple[torch.Tensor, torch.Tensor]]) -> None:
-        """stats: name -> (mean, std) for history, onboard, image (of x/255), theta, action."""
+        """stats: name -> (mean, std) for history, onboard, image (of x/255; goal m for StateSVNet), theta, action."""
         for name, (mean, std) in stats.items():
             getattr(self, f"{name}_mean").copy_(torch.as_tensor(mean, dtype=torch.float32))
             getattr(self, f"{name}_std").copy_(torch.as_tensor(std, dtype=torch.float32).clamp_min(STD_FLOOR))
@@ -249,6 +270,47 @@ class SVNet(nn.Module):
     def forward(self, history: torch.Tensor, image: torch.Tensor, onboard: torch.Tensor) -> torch.Tensor:
         """history [B, 15K], image [B, 3, H, W], onboard [B, 8] raw -> command [B, 4] raw."""
         return self.command_normalized(history, image, onboard) * self.action_std + self.action_mean
+
+
+class StateSVNet(SVNet):
+    """SV-Net with the true goal position in the body frame in place of the vision feature (command_input "state").
+
+    The command head reads [onboard (8), z, goal (3)] normalised (the goal with its own training statistics);
+    everything else is SVNet's. `forward(history, goal, onboard)`: goal [B, 3] body FRD m (`goal_in_body`).
+    """
+
+    command_input = "state"
+
+    @classmethod
+    def from_history(cls, model: SVNet) -> StateSVNet:
+        """A state model carrying `model`'s trained history encoder, θ head and their normalisation (history,
+        onboard, θ, action); command head fresh, goal statistics unset (set them from the training split)."""
+        out = cls(SVNetParams(**{**model.cfg.to_dict(), "command_input": "state"}))
+        out.history.load_state_dict(model.history.state_dict())
+        out.theta_head.load_state_dict(model.theta_head.state_dict())
+        with torch.no_grad():
+            for name in ("history", "onboard", "theta", "action"):
+                for part in ("mean", "std"):
+                    getattr(out, f"{name}_{part}").copy_(getattr(model, f"{name}_{part}"))
+        return out.to(next(model.parameters()).device)
+
+    def command_from_normalized(self, onboard: torch.Tensor, latent: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """Normalised onboard [B, 8], history latent [B, latent_dim], goal [B, 3] -> normalised command [B, 4]."""
+        return self.command(torch.cat([onboard, latent, goal], dim=1))
+
+    def command_normalized(self, history: torch.Tensor, goal: torch.Tensor, onboard: torch.Tensor) -> torch.Tensor:
+        """Stage-2 output in normalised units [B, 4] from raw history, goal [B, 3] body m and onboard."""
+        return self.command_from_normalized(self._norm("onboard", onboard), self.latent(history),
+                                            self._norm("goal", goal.to(torch.float32)))
+
+    def forward(self, history: torch.Tensor, goal: torch.Tensor, onboard: torch.Tensor) -> torch.Tensor:
+        """history [B, 15K], goal [B, 3] body FRD m, onboard [B, 8] raw -> command [B, 4] raw."""
+        return self.command_normalized(history, goal, onboard) * self.action_std + self.action_mean
+
+
+def make_svnet(cfg: SVNetParams) -> SVNet:
+    """The network cfg.command_input asks for: SVNet ("vision") or StateSVNet ("state")."""
+    return (StateSVNet if cfg.command_input == "state" else SVNet)(cfg)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -314,7 +376,7 @@ def load_checkpoint(path: str | os.PathLike[str], expected: SVNetParams | None =
     if expected is not None:
         check_architecture(cfg, expected, str(path))
         cfg = SVNetParams(**{**cfg.to_dict(), "dropout": expected.dropout})
-    model = SVNet(cfg)
+    model = make_svnet(cfg)
     try:
         model.load_state_dict(ck["state_dict"])
     except RuntimeError as e:

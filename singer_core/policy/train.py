@@ -3,7 +3,8 @@
 Stage 1 ("history"): the history encoder + θ head regress the randomised dynamics θ = (m, k_th)
 from the sliding window of state changes (MSE in normalised units).
 Stage 2 ("command"): the history encoder is frozen; vision encoder + command head regress the
-expert's commands (MSE in normalised units).
+expert's commands (MSE in normalised units). Given the targets' centroids (`goals`), stage 2 trains the
+state variant instead (`StateSVNet`: the body-frame goal in place of the vision feature, no images read).
 
 Windows are split by trajectory (`split_by_trajectory`), normalisation statistics come from the
 training split only, each stage keeps its best-validation checkpoint, and the same seed gives the
@@ -23,7 +24,7 @@ import hashlib
 import math
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -36,7 +37,16 @@ from singer_core.data.reader import SPLIT_LEVELS
 from singer_core.errors import ConfigError, require
 from singer_core.policy.batches import ItemTensors, StageTables, epoch_batches
 from singer_core.policy.features import ONBOARD_DIM, history_delta_steps, history_dim
-from singer_core.policy.svnet import CheckpointError, SVNet, SVNetArch, SVNetParams, load_checkpoint, save_checkpoint
+from singer_core.policy.state_input import GOAL_DIM
+from singer_core.policy.svnet import (
+    CheckpointError,
+    StateSVNet,
+    SVNet,
+    SVNetArch,
+    SVNetParams,
+    load_checkpoint,
+    save_checkpoint,
+)
 from singer_core.threads import torch_threads
 
 STAGES = ("history", "command")
@@ -150,7 +160,7 @@ def compute_normalization(t: ItemTensors, idx: np.ndarray) -> dict[str, tuple[to
     require(np.array_equal(t.counted, idx), ValueError, "ItemTensors counted other images than the items asked for")
     ids = torch.as_tensor(np.asarray(idx, dtype=np.int64))
     sums = {}
-    for k in ("history", "onboard", "theta", "action"):
+    for k in ("history", "onboard", "theta", "action", *(("goal",) if t.goal is not None else ())):
         x = getattr(t, k).index_select(0, ids).double()
         sums[k] = (x.sum(0), (x * x).sum(0), len(ids))
     counts = torch.from_numpy(t.image_counts).double()
@@ -168,7 +178,8 @@ def stage_tables(model: SVNet, stage: str, t: ItemTensors, device: torch.device,
     """Per-item inputs of `stage`, normalised once with the model's statistics (fixed while a stage trains).
 
     history: [normalised history (15K) | normalised θ (2)]; command: [normalised onboard (8) | history
-    latent z (frozen in this stage) | normalised action (4)] and the pixel-sum image table.
+    latent z (frozen in this stage) | normalised action (4)] and the pixel-sum image table; for a StateSVNet
+    [normalised onboard (8) | z | normalised goal (3) | normalised action (4)] and no images.
     """
     dev = next(model.parameters()).device
     if stage == "history":
@@ -179,9 +190,11 @@ def stage_tables(model: SVNet, stage: str, t: ItemTensors, device: torch.device,
     model.eval()
     z = torch.cat([model.latent(t.history[a:a + LATENT_CHUNK].to(dev)).cpu() for a in range(0, len(t), LATENT_CHUNK)])
     model.train(was_training)
-    vec = torch.cat([model.normalize("onboard", t.onboard.to(dev)).cpu(), z,
+    state = isinstance(model, StateSVNet)
+    goal = [model.normalize("goal", t.goal.to(dev)).cpu()] if state else []
+    vec = torch.cat([model.normalize("onboard", t.onboard.to(dev)).cpu(), z, *goal,
                      model.normalize_target("action", t.action.to(dev)).cpu()], dim=1)
-    return StageTables.place(vec, t.image, device, on_device)
+    return StageTables.place(vec, None if state else t.image, device, on_device)
 
 
 def step_outputs(model: SVNet, stage: str, tables: StageTables, idx: torch.Tensor,
@@ -193,6 +206,10 @@ def step_outputs(model: SVNet, stage: str, tables: StageTables, idx: torch.Tenso
         k = history_dim(model.cfg.history_steps)
         return model.theta_head(model.history(vec[:, :k])), vec[:, k:]
     lat = model.cfg.latent_dim
+    if isinstance(model, StateSVNet):
+        cut = ONBOARD_DIM + lat + GOAL_DIM
+        return model.command_from_normalized(vec[:, :ONBOARD_DIM], vec[:, ONBOARD_DIM:ONBOARD_DIM + lat],
+                                             vec[:, ONBOARD_DIM + lat:cut]), vec[:, cut:]
     img = model.image_from_pixel_sums(image)
     pred = model.command_from_normalized(vec[:, :ONBOARD_DIM], vec[:, ONBOARD_DIM:ONBOARD_DIM + lat],
                                          img if channels_last else img.contiguous())
@@ -228,6 +245,7 @@ def train(
     on_epoch: EpochCallback | None = None,
     stages: tuple[str, ...] = STAGES,
     history_checkpoint: str | os.PathLike[str] | None = None,
+    goals: Mapping[tuple[str, str], Sequence[float]] | None = None,
 ) -> TrainResult:
     """Train SV-Net on `dataset`; checkpoints go to `out_dir/{history,command}.pt`.
 
@@ -235,9 +253,11 @@ def train(
     stages: ("history", "command") both; ("history",) stage 1 only; ("command",) stage 2 from
         `history_checkpoint` (a stage-1 checkpoint of the same architecture, dataset split and image size)
     on_epoch(stage, epoch, metrics): called after every epoch with train/val losses and samples/s
+    goals: (scene name, query) -> centroid [3] world m of every target in the dataset: train the state variant
+        (`StateSVNet`, the `policy_state` rung) on the same data, its goal input built from the true states
     """
     with torch_threads(params.cpu_threads):
-        return _train(dataset, params, out_dir, device, on_epoch, stages, history_checkpoint)
+        return _train(dataset, params, out_dir, device, on_epoch, stages, history_checkpoint, goals)
 
 
 def _train(
@@ -248,6 +268,7 @@ def _train(
     on_epoch: EpochCallback | None,
     stages: tuple[str, ...],
     history_checkpoint: str | os.PathLike[str] | None,
+    goals: Mapping[tuple[str, str], Sequence[float]] | None = None,
 ) -> TrainResult:
     """The training loop proper (`train` only pins the CPU thread count around it)."""
     require(bool(stages) and all(s in STAGES for s in stages) and list(stages) == sorted(stages, key=STAGES.index),
@@ -268,7 +289,7 @@ def _train(
     items, train_idx, val_idx, digest = split_items(ds, params)
     require(len(train_idx) > 0, CheckpointError, f"{ds.path}: no training samples after the split; add data")
     tensors = ItemTensors.build(ds, params.history_steps, params.vision_input_pool, count=train_idx, items=items,
-                                images="command" in stages)
+                                images="command" in stages and goals is None, goals=goals)
 
     # -- model: fresh with training-split statistics, or a stage-1 checkpoint ---------------------
     if history_checkpoint is not None and "history" not in stages:
@@ -279,13 +300,17 @@ def _train(
                 f"into {digest} (train.seed/val_fraction/split_level or the data differ); retrain stage 1")
     else:
         model = SVNet(cfg)
-        model.set_normalization(compute_normalization(tensors, train_idx))
+        stats = compute_normalization(tensors, train_idx)
+        model.set_normalization({k: v for k, v in stats.items() if k in model.normalized})
+    if goals is not None:  # the state variant: the same history encoder, the goal in place of the vision feature
+        model = StateSVNet.from_history(model)
+        model.set_normalization({"goal": compute_normalization(tensors, train_idx)["goal"]})
     model.to(dev)
-    if params.channels_last:
+    if params.channels_last and model.vision is not None:
         model.vision.to(memory_format=torch.channels_last)
     prepare_s = time.perf_counter() - t_prep
 
-    result = TrainResult(best_val_loss={}, checkpoints={}, history=[], samples_per_s={}, config=cfg.to_dict(),
+    result = TrainResult(best_val_loss={}, checkpoints={}, history=[], samples_per_s={}, config=model.cfg.to_dict(),
                          num_train_samples=len(train_idx), num_val_samples=len(val_idx), split_digest=digest,
                          prepare_s=prepare_s)
     if history_checkpoint is not None and "history" not in stages:
@@ -293,10 +318,11 @@ def _train(
 
     # -- the stages -------------------------------------------------------------------------------
     for stage in stages:
-        frozen = [model.history, model.theta_head] if stage == "command" else [model.vision, model.command]
+        heads = [m for m in (model.vision, model.command) if m is not None]  # no vision in the state variant
+        frozen = [model.history, model.theta_head] if stage == "command" else heads
         for m in frozen:
             m.requires_grad_(False)
-        trained = [model.history, model.theta_head] if stage == "history" else [model.vision, model.command]
+        trained = [model.history, model.theta_head] if stage == "history" else heads
         for m in trained:
             m.requires_grad_(True)
         opt = torch.optim.Adam([p for m in trained for p in m.parameters()], lr=params.lr,

@@ -43,8 +43,9 @@ def test_cache_behaviour_across_config_changes(flow, tmp_path):
 
     plan = make_plan(load_config(change))
     downstream = {(n.name, n.key) for n in plan.generation() if n.name in {"rollouts", "perceive", "shard", "dataset"}}
-    later = {(n.name, n.key) for n in [*plan.learning, *plan.evaluation]}
-    assert {st for st, _ in later} == {"train_history", "train_command", "onnx", "evaluate_split", "evaluate"}
+    later = {(n.name, n.key) for n in [*plan.learning, *plan.state_learning, *plan.evaluation]}
+    assert {st for st, _ in later} == {"train_history", "train_command", "onnx", "train_command_state", "onnx_state",
+                                       "evaluate_split", "evaluate"}
     assert predicted == downstream | later  # training, export, each split and the report follow the new dataset
     assert sum(rnd["stages"][s]["computed"] for s in rnd["stages"]) == len(downstream)
 

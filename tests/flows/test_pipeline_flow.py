@@ -21,7 +21,7 @@ def test_training_change_reruns_only_training_export_and_evaluation(pipeline):
     ov = SMOKE + [f"paths.artifacts={art}"]
     assert not any(d["cached"] for d in first["learn"].values()) and not first["evaluate"]["cached"]
     assert first["learn"]["onnx"]["max_abs_diff"] <= 1e-4
-    assert first["evaluate"]["trials"] == 6  # 2 trials x (expert, policy, baseline)
+    assert first["evaluate"]["trials"] == 8  # 2 trials x (expert, policy_state, policy, baseline)
 
     changed = flow(ov + ["train.lr=3e-4"])
     assert all(d["computed"] == 0 for d in changed["stages"].values())  # no generation stage re-ran
@@ -42,4 +42,4 @@ def test_training_change_reruns_only_training_export_and_evaluation(pipeline):
     assert all(d["computed"] == 0 for d in more["stages"].values()) and all(d["cached"] for d in more["learn"].values())
     assert more["evaluate"]["splits"]["easy"] == changed["evaluate"]["splits"]["easy"] | {"cached": True}
     assert not more["evaluate"]["splits"]["medium"]["cached"] and not more["evaluate"]["cached"]
-    assert more["evaluate"]["trials"] == 12 and "| medium | policy |" in more["evaluate"]["table"]
+    assert more["evaluate"]["trials"] == 16 and "| medium | policy |" in more["evaluate"]["table"]

@@ -147,7 +147,8 @@ def test_train_params_own_no_copy_of_the_network_fields():
     assert arch < set(TrainParams.__dataclass_fields__) and arch < set(SVNetParams.__dataclass_fields__)
     p = TrainParams(latent_dim=4, vision_fire=[8], vision_hidden=[16], history_hidden=[12], dropout=0.3)
     cfg = p.model_config(24, 32)
-    assert cfg.to_dict() == {**SVNetArch(**p.arch_dict()).arch_dict(), "image_height": 24, "image_width": 32}
+    assert cfg.to_dict() == {**SVNetArch(**p.arch_dict()).arch_dict(), "image_height": 24, "image_width": 32,
+                             "command_input": "vision"}
     assert (cfg.latent_dim, cfg.vision_fire, cfg.dropout) == (4, [8], 0.3)
 
 
