@@ -367,7 +367,8 @@ def check_architecture(found: SVNetParams, expected: SVNetParams, where: str) ->
 
 
 def load_checkpoint(path: str | os.PathLike[str], expected: SVNetParams | None = None) -> tuple[SVNet, dict]:
-    """Checkpoint -> (model in eval mode on CPU, checkpoint dict without the weights).
+    """Checkpoint -> (model in eval mode on CPU: SVNet, or StateSVNet for command_input "state"; checkpoint dict
+    without the weights).
 
     expected: the architecture the caller wants; a mismatch raises CheckpointError naming the key
     """
