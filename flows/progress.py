@@ -7,15 +7,16 @@ was computed (and in how long, with its throughput) or cached.
 
 from __future__ import annotations
 
+import resource
 import sys
 import time
 from collections import defaultdict
 from collections.abc import Callable
 
 # What each stage's summary counts, for a throughput figure in the log lines.
-_COUNTS = {"rollouts": "kept", "perceive": "frames", "shard": "samples", "dataset": "samples",
+_COUNTS = {"rollouts": "kept", "shard": "samples", "dataset": "samples",
            "train_history": "train_samples", "train_command": "train_samples", "evaluate_split": "trials"}
-_UNITS = {"rollouts": "rollouts", "perceive": "frames", "train_history": "samples/epoch",
+_UNITS = {"rollouts": "rollouts", "train_history": "samples/epoch",
           "train_command": "samples/epoch", "evaluate_split": "trials"}
 
 
@@ -107,3 +108,12 @@ def _record(future) -> dict | None:
         return future.result()
     except Exception:  # noqa: BLE001 - a failed stage is reported by drain() after the loop
         return None
+
+
+def peak_rss_line() -> str:
+    """The run's peak resident memory: this process, and the largest of its finished child processes (Dask workers,
+    compilers), from getrusage. A figure to watch as the data grows: generation streams rollout batches into shards,
+    so it should not grow with the number of branches."""
+    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    return f"peak RSS: {own:,.0f} MiB this process, {kids:,.0f} MiB largest finished child process"

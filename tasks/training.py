@@ -12,7 +12,7 @@ import json
 from pathlib import Path
 
 from singer_core.data import DatasetError, VerifyReport, verify_dataset
-from singer_core.policy.train import TrainParams
+from singer_core.policy.params import TrainParams
 from tasks.faults import fault_point
 from tasks.scene import load_centroid
 from tasks.stage import Node, Stage, StageContext, node
