@@ -2,7 +2,8 @@
 
 `closed_loop` flies controllers (the SV-Net runtime through `PolicyController`, the classical
 baseline) on on-board observations only, and privileged ones (`expert.ExpertController`, the tree
-expert: the ceiling rung) on the true state too; `dagger` flies the β-mixture of expert and policy and
+expert: the ceiling rung; `state_policy.StatePolicyController`, the command head on the true body-frame goal)
+on the true state too; `dagger` flies the β-mixture of expert and policy and
 labels what it visited with the expert; `metrics` turns trials into rates; `report` writes the
 JSON, markdown table, figures and video (it imports matplotlib and imageio lazily); `trials_io` keeps
 flown trials on disk between the per-split stages and the report.
@@ -26,5 +27,6 @@ __all__, __getattr__, __dir__ = lazy_exports(__name__, {
         "ReportError", "markdown_table", "plot_outcomes", "plot_trajectories", "write_markdown", "write_metrics_json",
         "write_report", "write_video",
     ),
+    "state_policy": ("StatePolicyController",),
     "trials_io": ("load_trials", "save_trials"),
 })

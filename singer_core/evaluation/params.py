@@ -7,7 +7,9 @@ from dataclasses import dataclass, field
 
 from singer_core.errors import ConfigError
 
-CONTROLLERS = ("expert", "policy", "baseline")
+# The evaluation ladder, on the same trials: the privileged tree expert (the ceiling of imitation), the command head fed
+# the true body-frame goal instead of vision (control learning without perception), the vision policy, the baseline.
+CONTROLLERS = ("expert", "policy_state", "policy", "baseline")
 
 
 @dataclass(frozen=True)
@@ -59,7 +61,7 @@ class EvalParams:
     still_time_s: float = 2.0
     seed: int = 0
     video_trials: int = 2
-    controllers: list[str] = field(default_factory=lambda: ["expert", "policy", "baseline"])
+    controllers: list[str] = field(default_factory=lambda: ["expert", "policy_state", "policy", "baseline"])
 
     def __post_init__(self) -> None:
         bad = [c for c in self.controllers if c not in CONTROLLERS]

@@ -1,4 +1,5 @@
-"""SV-Net policy: modules, the shared feature builder, two-stage training, ONNX export, on-board runtime.
+"""SV-Net policy: modules, the shared feature builder, two-stage training, ONNX export, on-board runtime;
+`StateSVNet` and `state_input` are the state variant (the body-frame goal in place of vision).
 
 `svnet` and `features` need only torch/numpy; `export` imports onnx/onnxruntime when called; `params` (the
 config dataclasses) needs neither. Every name loads its submodule on first use (`singer_core.lazy`).
@@ -17,6 +18,8 @@ __all__, __getattr__, __dir__ = lazy_exports(__name__, {
         "inputs_from_items", "onboard_from_state", "policy_inputs",
     ),
     "runtime": ("PolicyRuntime", "PolicyRuntimeError", "RuntimeState"),
-    "svnet": ("SVNet", "check_architecture", "load_checkpoint", "read_checkpoint", "save_checkpoint"),
+    "state_input": ("GOAL_DIM", "goal_in_body"),
+    "svnet": ("SVNet", "StateSVNet", "check_architecture", "load_checkpoint", "make_svnet", "read_checkpoint",
+              "save_checkpoint"),
     "train": ("TrainResult", "compute_normalization", "evaluate", "train"),
 })

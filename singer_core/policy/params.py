@@ -13,6 +13,7 @@ from singer_core.data.schema import SPLIT_LEVELS
 from singer_core.errors import ConfigError, SingerError, require
 from singer_core.perception.colormap import RunningNormalizer
 
+COMMAND_INPUTS = ("vision", "state")  # what the command head reads besides onboard and z: SVNet / StateSVNet
 
 class CheckpointError(SingerError):
     """A checkpoint is missing, malformed, or does not fit the requested architecture or dataset."""
@@ -66,10 +67,13 @@ class SVNetParams(SVNetArch):
 
     image_height: int = 72
     image_width: int = 128
+    command_input: str = "vision"
 
     def __post_init__(self) -> None:
         for key in ("image_height", "image_width"):
             require(getattr(self, key) >= 1, ConfigError, f"dataset.{key} must be >= 1, got {getattr(self, key)}")
+        require(self.command_input in COMMAND_INPUTS, ConfigError,
+                f"command_input must be one of {list(COMMAND_INPUTS)}, got {self.command_input!r}")
         super().__post_init__()
 
     def to_dict(self) -> dict[str, Any]:
