@@ -17,8 +17,10 @@ half (the tune scenes the numbers were chosen on, the held-out scenes) and in al
   score >= 0.5 (and >= baseline.mask_threshold); IoU over all frames' pixels. Given for the configured
   heatmap and for heatmap=query (the field of the query text itself) to show what anchoring buys.
 
-The reference is the rule before issue 16 (one absolute cosine threshold 0.55, label-level negative
-suppression, candidates within 0.05 of the best pooled into clusters), run on the same cases.
+Rows "ours" (conf/semantics as configured), "no_lexicon" (the same with semantics.lexicon=none: the encoder's
+cosines alone, the rule as it was before the WordNet lexicon) and "reference": the rule before issue 16 (one
+absolute cosine threshold 0.55, label-level negative suppression, candidates within 0.05 of the best pooled
+into clusters), run on the same cases.
 """
 
 from __future__ import annotations
@@ -186,19 +188,21 @@ def heatmap_ious(scene, camera, renderer, normalizer, channels: np.ndarray, targ
 
 # --- one encoder over all cases -----------------------------------------------------------------------
 def run_encoder(world: dict, cases: list[Case], encoder, iou: bool = True) -> dict:
-    """Outcomes of the configured rule and of the reference rule on every case, label-level features for
-    `sweep`, and the heatmap IoUs of the pairs the configured rule located right."""
+    """Outcomes of the configured rule, of the same rule without the lexicon (``semantics.lexicon=none``) and of
+    the reference rule on every case, label-level features for `sweep`, and the heatmap IoUs of the pairs the
+    configured rule located right."""
     from singer_core.render import make_renderer
-    from singer_core.semantics import candidate_labels, label_embeddings, locate, query_embedding, query_scores
+    from singer_core.semantics import label_cosines, label_embeddings, locate, query_embedding, query_scores
 
     cfg = world["cfg"]
     params = cfg.semantics
+    bare = dataclasses.replace(params, lexicon="none")
     as_query = dataclasses.replace(params, heatmap="query")
     norm = cfg.perception.normalizer_obj()
     cut = (0.5, float(cfg.baseline.mask_threshold))
     emb = {name: label_embeddings(sc, encoder) for name, sc in world["scenes"].items()}
     renderers: dict = {}
-    ours, ref, rows, ious = [], [], [], []
+    ours, plain, ref, rows, ious = [], [], [], [], []
     for case in cases:
         sc, e = world["scenes"][case.scene], emb[case.scene]
         labels = sorted(set(sc.labels))
@@ -208,22 +212,26 @@ def run_encoder(world: dict, cases: list[Case], encoder, iou: bool = True) -> di
         except QueryError as ex:
             loc, got, err = None, None, str(ex)
         ours.append(outcome(case, got, err, labels))
+        try:
+            got_bare, err_bare = locate(sc, case.query, encoder, bare, label_emb=e).label, ""
+        except QueryError as ex:
+            got_bare, err_bare = None, str(ex)
+        plain.append(outcome(case, got_bare, err_bare, labels))
         ref.append(outcome(case, threshold_rule(sc, case.query, encoder, e)))
-        cands = candidate_labels(sc.labels, params)
-        q = query_embedding(encoder, case.query, params)
-        first = {o.label: o.id for o in reversed(sc.objects)}
-        rows.append({"case": case, "labels": cands, "cos": e[[first[lab] for lab in cands]] @ q,
-                     "neg": encoder.encode(list(params.negatives)) @ q if params.negatives else np.zeros(0)})
+        cands, cos, neg = label_cosines(sc, case.query, encoder, params, e)
+        rows.append({"case": case, "labels": cands, "cos": cos, "neg": neg})
         if iou and loc is not None and got == case.label:
             qe, le = query_embedding(encoder, case.query, params), query_embedding(encoder, case.label, params)
-            ch = np.stack([query_scores(sc, e, le, params), query_scores(sc, e, qe, params),
+            ch = np.stack([query_scores(sc, e, le, params, label=case.label),
+                           query_scores(sc, e, qe, params, label=loc.label),
                            query_scores(sc, e, qe, as_query)], axis=1)
             if case.scene not in renderers:
                 renderers[case.scene] = make_renderer(sc, cfg.camera, cfg.render, "cpu")
             ious.append((case.half, heatmap_ious(sc, cfg.camera, renderers[case.scene], norm, ch, loc.centroid, cut)))
-    out = {"encoder": encoder.name, "ours": rates(cases, ours), "reference": rates(cases, ref),
+    out = {"encoder": encoder.name, "ours": rates(cases, ours), "no_lexicon": rates(cases, plain),
+           "reference": rates(cases, ref),
            "outcomes": [{"scene": c.scene, "query": c.query, "label": c.label, "kind": c.kind, "half": c.half, "ours": o,
-                         "reference": r} for c, o, r in zip(cases, ours, ref)],
+                         "no_lexicon": p, "reference": r} for c, o, p, r in zip(cases, ours, plain, ref)],
            "_rows": rows}
     if ious:
         a = np.stack([x for _, x in ious])  # [pairs, 2 fields, cuts]
@@ -309,7 +317,8 @@ def _run(encoders: tuple[str, ...], weights: str | None, iou: bool, do_sweep: bo
         if do_sweep:
             r["sweep"] = sweep(rows, world["cfg"].semantics)
         r["params"] = {k: v for k, v in dataclasses.asdict(world["cfg"].semantics).items()
-                       if k in ("threshold", "margin", "negative_margin", "heatmap", "score_floor")}
+                       if k in ("threshold", "margin", "negative_margin", "lexicon", "lexicon_senses", "hypernym_match",
+                                "hypernym_discount", "heatmap", "score_floor")}
         result["encoders"][name] = r
     return result
 
@@ -325,7 +334,7 @@ def format_report(result: dict) -> str:
     for name, r in result["encoders"].items():
         lines.append(f"== encoder {name}  ({', '.join(f'{k}={v}' for k, v in r['params'].items())})")
         lines.append("  rule        half       right   wrong  failed  must-fail failing")
-        for rule in ("ours", "reference"):
+        for rule in ("ours", "no_lexicon", "reference"):
             for half in HALVES:
                 x = r[rule][half]
                 lines.append(f"  {rule:<10}  {half:<9} {_pct(x['right'])} {_pct(x['wrong'])} {_pct(x['failed'])}  "

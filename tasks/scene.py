@@ -61,7 +61,7 @@ def _centroid_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
     enc = text_encoder(semantics)
     emb = label_embeddings(sc, enc)
     loc = locate(sc, query, enc, semantics, label_emb=emb)
-    scores = query_scores(sc, emb, query_embedding(enc, query, semantics), semantics)
+    scores = query_scores(sc, emb, query_embedding(enc, query, semantics), semantics, label=loc.label)
     np.save(tmp / "scores.npy", scores)
     info = {"query": query, "label": loc.label, "margin": loc.to_json()["margin"], "centroid": loc.centroid.tolist(),
             "points": int(len(loc.points)), "objects": [sc.objects[i].label for i in loc.object_ids]}
@@ -78,7 +78,7 @@ def _centroid_slice(inputs: dict) -> dict:
             "encoder_digest": inputs["encoder_digest"]}
 
 
-CENTROID = Stage("centroid", "locate centroid", "1", "scene", "query, semantics (an encoder folder by its content)",
+CENTROID = Stage("centroid", "locate centroid", "2", "scene", "query, semantics (an encoder folder by its content)",
                  {"scene": "scene"}, _centroid_body, _centroid_slice)
 
 

@@ -8,6 +8,11 @@ threshold: 0.46            # absolute floor on the best label's cosine
 margin: 0.06               # lead the best label needs over the runner-up, else "ambiguous"
 negatives: [wall, floor, ceiling, window, ground, sky]
 negative_margin: 0.05      # lead the best label needs over the closest negative prompt
+lexicon: wordnet           # also phrase labels and queries in WordNet's words (apt-get install wordnet-base); none: off
+lexicon_dir: null          # null: /usr/share/wordnet (Debian's wordnet-base) or another usual place
+lexicon_senses: 1          # a noun's most frequent physical-object sense only
+hypernym_match: 0.9        # a hypernym counts only when named nearly verbatim ("easy chair" -> "armchair")
+hypernym_discount: 0.05    # and scores this much below a synonym
 command_words: [please, kindly, fly, go, navigate, move, take, bring, me, us, could, would, will, you, i, we, want,
                 to, towards, toward, over, now, there]   # stripped from a query's two ends before embedding
 stop_words: [a, an, the, one, that, this]                # name no object (kept in the embedded text)

@@ -10,7 +10,9 @@ clearly above the rest. So the rule ranks the scene's labels and accepts the bes
 2. it beats every negative prompt (wall, floor, ...) by ``negative_margin``: structure is never a target;
 3. the query's own words do not fit several labels equally ("the chair" where a red and a green chair
    stand): the words that name an object must not all be shared by two or more labels unless one label
-   consists of exactly those words;
+   consists of exactly those words,
+   and a query that says exactly one label's own words is that label ("kitchen table" where a lexicon also
+   calls the kitchen counter a kind of table);
 4. it beats the runner-up label by ``margin``: a near-tie fails listing the tied labels and how to pick one.
 
 Everything here is per label (distinct label text), not per Gaussian: `field.locate` turns the chosen
@@ -55,6 +57,12 @@ def content_words(query: str, params: SemanticsParams) -> set[str]:
     """The query's words that may name an object: all but command_words and stop_words."""
     ignore = {w.lower() for w in (*params.command_words, *params.stop_words)}
     return {w for w in words(query) if w not in ignore}
+
+
+def content_tokens(text: str, params: SemanticsParams) -> list[str]:
+    """`content_words` in the order they are said, repeats kept ("the tall houseplant" -> ["tall", "houseplant"])."""
+    ignore = {w.lower() for w in (*params.command_words, *params.stop_words)}
+    return [w for w in words(text) if w not in ignore]
 
 
 def candidate_labels(labels: list[str], params: SemanticsParams) -> list[str]:
@@ -132,6 +140,11 @@ def decide(query: str, scene: str, labels: list[str], cosines: np.ndarray, negat
         fits = [(lab, s) for lab, s in ranked if said <= set(words(lab))]
         if len(fits) >= 2 and not any(set(words(lab)) == said for lab, _ in fits):
             raise _ambiguous(query, scene, fits, f"all fit its words '{' '.join(sorted(said))}'")
+        exact = [(lab, s) for lab, s in ranked if set(words(lab)) == said]
+        if len(exact) == 1:  # 3b. it says one label's own words: that label, whatever a lexicon lifts beside it
+            lab, s = exact[0]
+            runner, s_runner = next(((o, v) for o, v in ranked if o != lab), ("", float("-inf")))
+            return Decision(lab, s, runner, s_runner, negative, s_neg)
 
     # 4. near-tie by cosine.
     tied = [(lab, s) for lab, s in ranked if s >= s_best - params.margin]

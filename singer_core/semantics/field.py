@@ -20,12 +20,14 @@ from scipy.spatial import cKDTree
 
 from singer_core.errors import QueryError
 from singer_core.scene.gaussian_scene import GaussianScene
-from singer_core.semantics.decide import Decision, candidate_labels, decide, query_core
+from singer_core.semantics.decide import Decision, candidate_labels, content_tokens, decide, query_core
 from singer_core.semantics.encoder import TextEncoder
+from singer_core.semantics.lexicon import Lexicon, load_lexicon
 from singer_core.semantics.params import ENCODERS, SemanticsParams
 
-__all__ = ["ENCODERS", "Localisation", "SemanticsParams", "cluster_points", "gaussian_similarity", "label_embeddings",
-           "locate", "query_embedding", "query_scores", "resolve"]  # SemanticsParams re-exported: flows/config imports it here
+# SemanticsParams re-exported: flows/config imports it here
+__all__ = ["ENCODERS", "Localisation", "SemanticsParams", "cluster_points", "gaussian_similarity", "label_cosines",
+           "label_embeddings", "locate", "query_embedding", "query_scores", "resolve"]
 
 
 @dataclass(frozen=True)
@@ -100,33 +102,44 @@ def gaussian_similarity(scene: GaussianScene, label_emb: np.ndarray, query_emb: 
     return (label_emb @ q).astype(np.float32)[scene.object_ids]
 
 
-def _anchor(scene: GaussianScene, label_emb: np.ndarray, query_emb: np.ndarray, params: SemanticsParams) -> np.ndarray:
-    """heatmap "label": the embedding of the candidate label closest to the query (what `decide` picks when it
-    accepts); "query" (or no candidate label): the query's own embedding."""
+def _anchor(scene: GaussianScene, label_emb: np.ndarray, query_emb: np.ndarray, params: SemanticsParams,
+            label: str | None) -> np.ndarray:
+    """heatmap "label": the embedding of ``label`` (the label `locate` resolved the query to) or, without one, of
+    the candidate label closest to the query; "query" (or no candidate label): the query's own embedding."""
     q = np.asarray(query_emb, dtype=np.float32).reshape(-1)
     if params.heatmap == "query":
         return q
+    emb = np.asarray(label_emb, dtype=np.float32)
+    if label is not None:
+        ids = [o.id for o in scene.objects if o.label == label]
+        if not ids:
+            raise QueryError(f"scene '{scene.name}' has no object labelled '{label}' to paint the semantic field of; "
+                             "pass the label `locate` returned (Localisation.label)")
+        return emb[ids[0]]
     cands = set(candidate_labels(scene.labels, params))
     ids = [o.id for o in scene.objects if o.label in cands]
     if not ids:
         return q
-    emb = np.asarray(label_emb, dtype=np.float32)
     sims = emb[ids] @ q
     return emb[ids[int(np.argmax(sims))]]
 
 
 def query_scores(
-    scene: GaussianScene, label_emb: np.ndarray, query_emb: np.ndarray, params: SemanticsParams
+    scene: GaussianScene, label_emb: np.ndarray, query_emb: np.ndarray, params: SemanticsParams,
+    label: str | None = None,
 ) -> np.ndarray:
     """[N] float32 per-Gaussian score in [0, 1] that the renderer splats as the semantic field.
 
-    With ``heatmap: label`` the score measures each label against the label the query resolved to, so "the
-    couch" paints exactly the image "grey sofa" paints (the policy learns from label queries and sees
-    paraphrases at run time); ``heatmap: query`` measures against the query text itself. Either cosine is
-    rescaled so ``score_floor`` maps to 0 and 1 stays 1: raw MiniLM cosines of unrelated labels are 0.2-0.5,
-    which would paint every wall and floor half-hot. query_emb: from `query_embedding`.
+    With ``heatmap: label`` the score measures each label against the label the query resolved to (``label``,
+    i.e. `Localisation.label`; without it, the label closest to ``query_emb``), so "the couch" paints exactly the
+    image "grey sofa" paints (the policy learns from label queries and sees paraphrases at run time); pass
+    ``label`` whenever the query was located: with ``semantics.lexicon`` the resolved label need not be the one
+    closest to the query's own embedding ("settee" -> "sofa"). ``heatmap: query`` measures against the query
+    text itself. Either cosine is rescaled so ``score_floor`` maps to 0 and 1 stays 1: raw MiniLM cosines of
+    unrelated labels are 0.2-0.5, which would paint every wall and floor half-hot. query_emb: from
+    `query_embedding`.
     """
-    sim = gaussian_similarity(scene, label_emb, _anchor(scene, label_emb, query_emb, params))
+    sim = gaussian_similarity(scene, label_emb, _anchor(scene, label_emb, query_emb, params, label))
     lo = np.float32(params.score_floor)
     return np.clip((sim - lo) / (np.float32(1.0) - lo), 0.0, 1.0).astype(np.float32)
 
@@ -160,20 +173,58 @@ def cluster_points(points: np.ndarray, radius: float) -> np.ndarray:
 
 
 # --- localisation ----------------------------------------------------------------------------------
+def _lexicon(params: SemanticsParams) -> Lexicon | None:
+    return load_lexicon(params.lexicon_dir) if params.lexicon == "wordnet" else None
+
+
+def _max_cos(a: np.ndarray, b: np.ndarray) -> float:
+    return float((a @ b.T).max()) if len(a) and len(b) else float("-inf")
+
+
+def label_cosines(scene: GaussianScene, query: str, encoder: TextEncoder, params: SemanticsParams,
+                  label_emb: np.ndarray | None = None) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """(candidate labels, [L] cosine of each to the query, [len(negatives)] cosine of each negative prompt).
+
+    Without a lexicon a cosine is that of the query's core and the label. With ``semantics.lexicon: wordnet``
+    both sides are also phrased in WordNet's words (`Lexicon.phrasings`): a label scores the best cosine between
+    any phrasing of the query and any of the label (synonyms name the same thing: "dustbin" ~ "trash can"); a
+    phrasing that names the other side's direct hypernym counts only when it says it nearly verbatim (cosine >=
+    ``hypernym_match``: "easy chair" -> "armchair", not "kitchen appliance" ~ "fridge"), ``hypernym_discount``
+    below a synonym. A negative prompt scores its best cosine to any phrasing of the query.
+    """
+    if label_emb is None:
+        label_emb = label_embeddings(scene, encoder)
+    labels = candidate_labels(scene.labels, params)
+    first: dict[str, int] = {}
+    for o in scene.objects:
+        first.setdefault(o.label, o.id)
+    q = query_embedding(encoder, query, params)
+    rows = np.asarray(label_emb, dtype=np.float32)[[first[lab] for lab in labels]] if labels else np.zeros((0, len(q)))
+    neg_emb = encoder.encode(list(params.negatives)) if params.negatives else np.zeros((0, len(q)), dtype=np.float32)
+    lex = _lexicon(params)
+    if lex is None:
+        return labels, (rows @ q if labels else np.zeros(0)), (neg_emb @ q if len(neg_emb) else np.zeros(0))
+    core = query_core(query, params)
+    q_syn, q_hyp = lex.phrasings(content_tokens(core, params), params.lexicon_senses)
+    qs = np.concatenate([q[None], encoder.encode(q_syn)]) if q_syn else q[None]
+    qh = encoder.encode(q_hyp)
+    cos = np.empty(len(labels))
+    for i, lab in enumerate(labels):
+        l_syn, l_hyp = lex.phrasings(content_tokens(lab, params), params.lexicon_senses)
+        ls = np.concatenate([rows[i][None], encoder.encode(l_syn)]) if l_syn else rows[i][None]
+        h = max(_max_cos(qh, ls), _max_cos(qs, encoder.encode(l_hyp)))
+        s = _max_cos(qs, ls)
+        cos[i] = max(s, h - params.hypernym_discount) if h >= params.hypernym_match else s
+    neg = (qs @ neg_emb.T).max(axis=0) if len(neg_emb) else np.zeros(0)
+    return labels, cos, neg
+
+
 def resolve(scene: GaussianScene, query: str, encoder: TextEncoder, params: SemanticsParams,
             label_emb: np.ndarray | None = None) -> Decision:
     """The label ``query`` names in ``scene`` (`decide` over the scene's candidate labels), or QueryError."""
     if not isinstance(query, str) or not query.strip():
         raise QueryError(f"scene '{scene.name}': query must be a non-empty string, got {query!r}")
-    if label_emb is None:
-        label_emb = label_embeddings(scene, encoder)
-    q = query_embedding(encoder, query, params)
-    labels = candidate_labels(scene.labels, params)
-    first: dict[str, int] = {}
-    for o in scene.objects:
-        first.setdefault(o.label, o.id)
-    cos = np.asarray(label_emb, dtype=np.float32)[[first[lab] for lab in labels]] @ q if labels else np.zeros(0)
-    neg = encoder.encode(list(params.negatives)) @ q if params.negatives else np.zeros(0)
+    labels, cos, neg = label_cosines(scene, query, encoder, params, label_emb)
     return decide(query, scene.name, labels, cos, neg, params)
 
 

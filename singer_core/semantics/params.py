@@ -11,6 +11,7 @@ from singer_core.errors import ConfigError
 
 ENCODERS = ("minilm", "clip")
 HEATMAPS = ("label", "query")
+LEXICONS = ("wordnet", "none")
 
 
 def _words(items: list[str], key: str) -> None:
@@ -32,6 +33,17 @@ class SemanticsParams:
     negatives: prompts that are never targets (structure); scene labels equal to one are not candidates,
         and every prompt competes with the labels for the query
     negative_margin: the best label must beat the best negative prompt by at least this cosine
+    lexicon: "wordnet": labels and queries are also phrased in WordNet's words for the thing they name
+        (`semantics.lexicon`: same-synset lemmas, and direct hypernyms named nearly verbatim), so "dustbin"
+        finds the trash can where the encoder alone scores them 0.31; "none": the encoder's cosines alone
+    lexicon_dir: the WordNet 3.0 dict folder (index.noun, data.noun, noun.exc); None: /usr/share/wordnet
+        (Debian's `wordnet-base`) or the other usual places
+    lexicon_senses: how many of a noun's physical-object senses are used, most frequent first (1: the
+        everyday sense only; rarer senses add spurious names)
+    hypernym_match: a phrasing counts as naming the other side's hypernym only at this cosine or above
+        (nearly the same words), so a merely related general name ("kitchen appliance") lifts nothing
+    hypernym_discount: a hypernym match scores its cosine less this (a kind of X is a little less X than a
+        synonym of X)
     command_words: words stripped from the two ends of a query before it is embedded ("please fly to the
         monitor" is embedded as "the monitor"); they name no object
     stop_words: words that name no object either but stay in the embedded text (articles, "one"); with
@@ -52,6 +64,11 @@ class SemanticsParams:
     margin: float = 0.06
     negatives: list[str] = field(default_factory=lambda: ["wall", "floor", "ceiling", "window", "ground", "sky"])
     negative_margin: float = 0.05
+    lexicon: str = "wordnet"
+    lexicon_dir: str | None = None
+    lexicon_senses: int = 1
+    hypernym_match: float = 0.9
+    hypernym_discount: float = 0.05
     command_words: list[str] = field(default_factory=lambda: [
         "please", "kindly", "fly", "go", "navigate", "move", "take", "bring", "me", "us", "could", "would", "will",
         "you", "i", "we", "want", "to", "towards", "toward", "over", "now", "there"])  # fmt: skip
@@ -73,6 +90,14 @@ class SemanticsParams:
             raise ConfigError(f"semantics.negative_margin must be in [-2, 2], got {self.negative_margin}")
         if any(not isinstance(n, str) or not n.strip() for n in self.negatives):
             raise ConfigError(f"semantics.negatives must be non-empty strings, got {list(self.negatives)}")
+        if self.lexicon not in LEXICONS:
+            raise ConfigError(f"semantics.lexicon must be one of {list(LEXICONS)}, got '{self.lexicon}'")
+        if self.lexicon_senses < 1:
+            raise ConfigError(f"semantics.lexicon_senses must be >= 1, got {self.lexicon_senses}")
+        if not -1.0 <= self.hypernym_match <= 1.0:
+            raise ConfigError(f"semantics.hypernym_match must be a cosine in [-1, 1], got {self.hypernym_match}")
+        if not 0.0 <= self.hypernym_discount <= 2.0:
+            raise ConfigError(f"semantics.hypernym_discount must be in [0, 2], got {self.hypernym_discount}")
         _words(self.command_words, "command_words")
         _words(self.stop_words, "stop_words")
         if self.heatmap not in HEATMAPS:
