@@ -55,7 +55,8 @@ def render_views(cfg: SingerConfig, out: Path) -> dict:
     encoder = make_encoder(cfg.semantics, device)
     emb = label_embeddings(scene, encoder)
     loc = locate(scene, cfg.query, encoder, cfg.semantics, label_emb=emb)
-    sim_channel = query_scores(scene, emb, query_embedding(encoder, cfg.query, cfg.semantics), cfg.semantics)
+    sim_channel = query_scores(scene, emb, query_embedding(encoder, cfg.query, cfg.semantics), cfg.semantics,
+                               label=loc.label)
 
     renderer = make_renderer(scene, cfg.camera, cfg.render, device)
     sim = Simulator(scene, cfg.drone, cfg.camera, cfg.sim, renderer=renderer, target=loc.centroid)

@@ -232,7 +232,8 @@ def prepare_task(scene: GaussianScene, query: str, encoder: Any, semantics: Any)
 
     emb = label_embeddings(scene, encoder)
     loc = locate(scene, query, encoder, semantics, label_emb=emb)
-    return EvalTask(scene, query, loc.centroid, query_scores(scene, emb, query_embedding(encoder, query, semantics), semantics))
+    scores = query_scores(scene, emb, query_embedding(encoder, query, semantics), semantics, label=loc.label)
+    return EvalTask(scene, query, loc.centroid, scores)
 
 
 # --- results ------------------------------------------------------------------------------------------

@@ -69,6 +69,14 @@ def test_words_shared_by_several_labels_are_ambiguous_whatever_the_cosines():
     assert run("the dark office chair", ["office chair", "black office chair"], [0.80, 0.90]).label == "black office chair"
 
 
+def test_a_query_saying_one_labels_own_words_is_that_label_despite_a_close_second():
+    """A lexicon can lift a neighbour close to the named label (a kitchen counter is a kind of table in WordNet)."""
+    d = run("fly to the kitchen table", ["kitchen table", "kitchen counter", "fridge"], [1.0, 0.95, 0.3])
+    assert (d.label, d.runner_up) == ("kitchen table", "kitchen counter") and d.margin == pytest.approx(0.05)
+    # Without the label's exact words the same cosines are a near-tie.
+    assert "is ambiguous" in fails("the table in the kitchen", ["kitchen table", "kitchen counter"], [1.0, 0.95])
+
+
 def test_query_core_strips_command_words_from_the_ends_only():
     assert query_core("please fly to the monitor", P) == "the monitor"
     assert query_core("Could you fly to the printer, please", P) == "the printer,"

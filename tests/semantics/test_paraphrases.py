@@ -63,10 +63,11 @@ def test_the_benchmark_covers_every_shipped_scene_with_real_labels(scenes):
 
 
 def test_paraphrase_rates_do_not_fall(measured):
-    """Measured with conf/semantics/minilm.yaml: tune 94.1% right, held-out 76.9%, all 86.7%; 1 wrong (1.1%)."""
+    """Measured with conf/semantics/minilm.yaml (WordNet lexicon on): tune 96.1% right, held-out 84.6%, all 91.1%;
+    none wrong; every must-fail query fails. Floors: one case below each (tune 2.0, held-out 2.6, all 1.1 points)."""
     _, _, r, _ = measured
-    assert r["all"]["right"] >= 0.86 and r["tune"]["right"] >= 0.92 and r["held_out"]["right"] >= 0.75
-    assert r["all"]["wrong"] <= 0.03
+    assert r["tune"]["right"] >= 0.94 and r["held_out"]["right"] >= 0.82 and r["all"]["right"] >= 0.90
+    assert r["all"]["wrong"] <= 0.012
     assert r["all"]["must_fail_failing"] == 1.0
 
 
