@@ -10,7 +10,9 @@ negatives: [wall, floor, ceiling, window, ground, sky]
 negative_margin: 0.05      # lead the best label needs over the closest negative prompt
 lexicon: wordnet           # also phrase labels and queries in WordNet's words (apt-get install wordnet-base); none: off
 lexicon_dir: null          # null: /usr/share/wordnet (Debian's wordnet-base) or another usual place
-lexicon_senses: 1          # a noun's most frequent physical-object sense only
+lexicon_senses: 1          # one sense of a noun is used:
+lexicon_candidates: 3      # the one of its 3 most frequent physical-object senses whose description fits the phrase
+synonym_match: 0.7         # a synonym phrasing counts when it nearly names the other side
 hypernym_match: 0.9        # a hypernym counts only when named nearly verbatim ("easy chair" -> "armchair")
 hypernym_discount: 0.05    # and scores this much below a synonym
 command_words: [please, kindly, fly, go, navigate, move, take, bring, me, us, could, would, will, you, i, we, want,

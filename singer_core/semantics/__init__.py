@@ -25,6 +25,7 @@ from singer_core.semantics.field import (
     query_embedding,
     query_scores,
     resolve,
+    sense_ranker,
 )
 from singer_core.semantics.lexicon import Lexicon, find_wordnet, load_lexicon
 from singer_core.semantics.params import ENCODERS, HEATMAPS, LEXICONS, SemanticsParams
@@ -56,5 +57,6 @@ __all__ = [
     "query_embedding",
     "query_scores",
     "resolve",
+    "sense_ranker",
     "words",
 ]

@@ -27,7 +27,7 @@ from singer_core.semantics.params import ENCODERS, SemanticsParams
 
 # SemanticsParams re-exported: flows/config imports it here
 __all__ = ["ENCODERS", "Localisation", "SemanticsParams", "cluster_points", "gaussian_similarity", "label_cosines",
-           "label_embeddings", "locate", "query_embedding", "query_scores", "resolve"]
+           "label_embeddings", "locate", "query_embedding", "query_scores", "resolve", "sense_ranker"]
 
 
 @dataclass(frozen=True)
@@ -177,6 +177,17 @@ def _lexicon(params: SemanticsParams) -> Lexicon | None:
     return load_lexicon(params.lexicon_dir) if params.lexicon == "wordnet" else None
 
 
+def sense_ranker(encoder: TextEncoder):
+    """rank(phrase, senses): the senses ordered by the cosine of their description to the phrase, best first
+    (stable: WordNet's frequency order breaks ties). The phrase's modifiers are the context that picks a sense."""
+
+    def rank(phrase: str, senses: list) -> list:
+        sims = encoder.encode([s.describe() for s in senses]) @ encoder.encode([phrase])[0]
+        return [senses[i] for i in sorted(range(len(senses)), key=lambda i: -float(sims[i]))]
+
+    return rank
+
+
 def _max_cos(a: np.ndarray, b: np.ndarray) -> float:
     return float((a @ b.T).max()) if len(a) and len(b) else float("-inf")
 
@@ -186,8 +197,9 @@ def label_cosines(scene: GaussianScene, query: str, encoder: TextEncoder, params
     """(candidate labels, [L] cosine of each to the query, [len(negatives)] cosine of each negative prompt).
 
     Without a lexicon a cosine is that of the query's core and the label. With ``semantics.lexicon: wordnet``
-    both sides are also phrased in WordNet's words (`Lexicon.phrasings`): a label scores the best cosine between
-    any phrasing of the query and any of the label (synonyms name the same thing: "dustbin" ~ "trash can"); a
+    both sides are also phrased in WordNet's words (`Lexicon.phrasings`, each noun in the sense whose description
+    fits the phrase best): a label scores the best cosine between any phrasing of the query and any of the label
+    when that reaches ``synonym_match`` (synonyms name the same thing: "dustbin" ~ "trash can"); a
     phrasing that names the other side's direct hypernym counts only when it says it nearly verbatim (cosine >=
     ``hypernym_match``: "easy chair" -> "armchair", not "kitchen appliance" ~ "fridge"), ``hypernym_discount``
     below a synonym. A negative prompt scores its best cosine to any phrasing of the query.
@@ -205,15 +217,22 @@ def label_cosines(scene: GaussianScene, query: str, encoder: TextEncoder, params
     if lex is None:
         return labels, (rows @ q if labels else np.zeros(0)), (neg_emb @ q if len(neg_emb) else np.zeros(0))
     core = query_core(query, params)
-    q_syn, q_hyp = lex.phrasings(content_tokens(core, params), params.lexicon_senses)
+    rank = sense_ranker(encoder)
+
+    def phrase(text: str) -> tuple[list[str], list[str]]:
+        return lex.phrasings(content_tokens(text, params), params.lexicon_senses, params.lexicon_candidates, rank)
+
+    q_syn, q_hyp = phrase(core)
     qs = np.concatenate([q[None], encoder.encode(q_syn)]) if q_syn else q[None]
     qh = encoder.encode(q_hyp)
     cos = np.empty(len(labels))
     for i, lab in enumerate(labels):
-        l_syn, l_hyp = lex.phrasings(content_tokens(lab, params), params.lexicon_senses)
+        l_syn, l_hyp = phrase(lab)
         ls = np.concatenate([rows[i][None], encoder.encode(l_syn)]) if l_syn else rows[i][None]
         h = max(_max_cos(qh, ls), _max_cos(qs, encoder.encode(l_hyp)))
+        own = float(rows[i] @ q)
         s = _max_cos(qs, ls)
+        s = s if s >= params.synonym_match else own
         cos[i] = max(s, h - params.hypernym_discount) if h >= params.hypernym_match else s
     neg = (qs @ neg_emb.T).max(axis=0) if len(neg_emb) else np.zeros(0)
     return labels, cos, neg

@@ -16,6 +16,7 @@ physical object are used (a hypernym path to ``object.n.01``): "bush" the shrub,
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -40,6 +41,15 @@ class Synset:
     hypernyms: tuple[int, ...]
     hyponyms: tuple[int, ...]
     gloss: str
+
+    @property
+    def definition(self) -> str:
+        """The gloss without its quoted examples ("a low woody perennial plant; \"the bush grew\"" -> its first part)."""
+        return self.gloss.split('; "')[0].split(' "')[0].strip()
+
+    def describe(self) -> str:
+        """Lemmas and definition as one text ("bush, shrub: a low woody perennial plant ..."), for choosing a sense."""
+        return f"{', '.join(self.lemmas)}: {self.definition}"
 
 
 def find_wordnet(folder: str | os.PathLike[str] | None) -> Path:
@@ -147,6 +157,16 @@ class Lexicon:
                     break
         return out
 
+    def names(self, synset: Synset) -> list[str]:
+        """The synset's lemmas that name it in their own most frequent physical sense: "stool" and "pot" are
+        lemmas of the toilet's synset, but a stool is first a seat and a pot a vessel, so they do not name it."""
+        out = []
+        for lemma in synset.lemmas:
+            first = self.senses(lemma.replace(" ", "_"), 1)
+            if first and first[0].offset == synset.offset:
+                out.append(lemma)
+        return out
+
     # --- phrasings ----------------------------------------------------------------------------------
     def head(self, tokens: list[str]) -> tuple[list[str], str] | None:
         """Split content words into (modifiers, head lemma): the longest trailing run that is a noun lemma of
@@ -158,21 +178,29 @@ class Lexicon:
                 return tokens[:start], forms[0]
         return None
 
-    def phrasings(self, tokens: list[str], max_senses: int) -> tuple[list[str], list[str]]:
+    def phrasings(self, tokens: list[str], max_senses: int, candidates: int | None = None,
+                  rank: Callable[[str, list[Synset]], list[Synset]] | None = None) -> tuple[list[str], list[str]]:
         """(synonyms, hypernyms): other phrasings of the phrase made of ``tokens`` (content words), the head noun
         replaced by each lemma of its physical senses, and by each lemma of those senses' direct hypernyms (a more
         general name: "easy chair" -> "armchair"); modifiers kept, the phrase itself left out. ([], []) when
-        WordNet does not know the head."""
+        WordNet does not know the head.
+
+        candidates: how many of the head's physical senses compete (default max_senses); rank(phrase, senses)
+        orders them best first (the field ranks by how close each sense's description is to the whole phrase,
+        so "potted plant" is the flora, not the factory); the first max_senses are used."""
         found = self.head(tokens)
         if found is None:
             return [], []
         mods, lemma = found
+        senses = self.senses(lemma, max(candidates or max_senses, max_senses))
+        if rank is not None and len(senses) > 1:
+            senses = rank(" ".join(tokens), senses)
         syn: list[str] = []
         hyp: list[str] = []
-        for s in self.senses(lemma, max_senses):
-            syn.extend(s.lemmas)
+        for s in senses[:max_senses]:
+            syn.extend(self.names(s))
             for h in s.hypernyms:
-                hyp.extend(self.synset(h).lemmas)
+                hyp.extend(self.names(self.synset(h)))
         prefix = " ".join(mods)
         own = " ".join(tokens)
         syn_p = [p for p in dict.fromkeys(f"{prefix} {n}".strip() for n in syn) if p != own]

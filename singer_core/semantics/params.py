@@ -38,8 +38,13 @@ class SemanticsParams:
         finds the trash can where the encoder alone scores them 0.31; "none": the encoder's cosines alone
     lexicon_dir: the WordNet 3.0 dict folder (index.noun, data.noun, noun.exc); None: /usr/share/wordnet
         (Debian's `wordnet-base`) or the other usual places
-    lexicon_senses: how many of a noun's physical-object senses are used, most frequent first (1: the
-        everyday sense only; rarer senses add spurious names)
+    lexicon_senses: how many of a noun's physical-object senses are used (1: one sense; more add spurious names)
+    lexicon_candidates: how many of its physical senses, most frequent first, compete to be used: the one whose
+        WordNet description the encoder finds closest to the whole phrase wins ("potted plant": the flora, not
+        the factory)
+    synonym_match: a synonym phrasing's cosine replaces the plain one only at this cosine or above: WordNet's
+        words are evidence when they (nearly) name the other side, not when they merely share a word with it
+        ("factory" -> "manufacturing plant" ~ "potted plant" 0.48 lifts nothing)
     hypernym_match: a phrasing counts as naming the other side's hypernym only at this cosine or above
         (nearly the same words), so a merely related general name ("kitchen appliance") lifts nothing
     hypernym_discount: a hypernym match scores its cosine less this (a kind of X is a little less X than a
@@ -67,6 +72,8 @@ class SemanticsParams:
     lexicon: str = "wordnet"
     lexicon_dir: str | None = None
     lexicon_senses: int = 1
+    lexicon_candidates: int = 3
+    synonym_match: float = 0.7
     hypernym_match: float = 0.9
     hypernym_discount: float = 0.05
     command_words: list[str] = field(default_factory=lambda: [
@@ -94,6 +101,10 @@ class SemanticsParams:
             raise ConfigError(f"semantics.lexicon must be one of {list(LEXICONS)}, got '{self.lexicon}'")
         if self.lexicon_senses < 1:
             raise ConfigError(f"semantics.lexicon_senses must be >= 1, got {self.lexicon_senses}")
+        if self.lexicon_candidates < 1:
+            raise ConfigError(f"semantics.lexicon_candidates must be >= 1, got {self.lexicon_candidates}")
+        if not -1.0 <= self.synonym_match <= 1.0:
+            raise ConfigError(f"semantics.synonym_match must be a cosine in [-1, 1], got {self.synonym_match}")
         if not -1.0 <= self.hypernym_match <= 1.0:
             raise ConfigError(f"semantics.hypernym_match must be a cosine in [-1, 1], got {self.hypernym_match}")
         if not 0.0 <= self.hypernym_discount <= 2.0:

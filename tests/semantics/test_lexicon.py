@@ -21,6 +21,7 @@ from singer_core.semantics import (
     query_embedding,
     query_scores,
     resolve,
+    sense_ranker,
 )
 from singer_core.semantics.lexicon import PHYSICAL_OBJECT
 from tests.configs import load_group
@@ -155,3 +156,26 @@ def test_the_lexicon_finds_a_synonym_the_encoder_alone_misses(enc):
     assert np.array_equal(painted, query_scores(scene, emb, query_embedding(enc, "trash can", params), params))
     with pytest.raises(QueryError, match="no object labelled 'sofa'"):
         query_scores(scene, emb, q, params, label="sofa")
+
+
+def test_a_lemma_names_a_synset_only_in_its_own_main_sense(wordnet):
+    """"stool" and "pot" are lemmas of WordNet's toilet synset; they name a seat and a vessel first."""
+    syn, _ = wordnet.phrasings(["toilet"], 3)
+    assert "stool" not in syn and "pot" not in syn and "lavatory" in syn
+
+
+def test_the_phrase_picks_the_sense_and_weak_synonyms_lift_nothing(enc):
+    """"potted plant" is the flora, not the factory; "factory" -> "manufacturing plant" must not find it."""
+    params = load_group(SemanticsParams, CONF)
+    scene = make_scene([("potted plant", box([0.0, 0.0, -0.4], [0.4] * 3)), ("trash can", box([2.0, 0.0, -0.4], [0.4] * 3)),
+                        ("fridge", box([0.0, 2.0, -0.8], [0.6, 0.6, 1.6]))])
+    for query in ("the factory", "the toilet"):
+        with pytest.raises(QueryError, match="matches nothing"):
+            resolve(scene, query, enc, dataclasses.replace(params, threshold=0.5))
+    labels, cos, _ = label_cosines(scene, "the factory", enc, params)
+    bare = label_cosines(scene, "the factory", enc, dataclasses.replace(params, lexicon="none"))[1]
+    assert cos[labels.index("potted plant")] == pytest.approx(bare[labels.index("potted plant")], abs=1e-6)
+    lex = Lexicon(find_wordnet(None))
+    syn, _ = lex.phrasings(["potted", "plant"], 1, 3, sense_ranker(enc))
+    assert "potted flora" in syn and "potted industrial plant" not in syn
+    assert "potted industrial plant" in lex.phrasings(["potted", "plant"], 1)[0]  # WordNet's first sense: the factory

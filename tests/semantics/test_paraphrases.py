@@ -63,10 +63,10 @@ def test_the_benchmark_covers_every_shipped_scene_with_real_labels(scenes):
 
 
 def test_paraphrase_rates_do_not_fall(measured):
-    """Measured with conf/semantics/minilm.yaml (WordNet lexicon on): tune 96.1% right, held-out 84.6%, all 91.1%;
+    """Measured with conf/semantics/minilm.yaml (WordNet lexicon on): tune 98.0% right, held-out 87.2%, all 93.3%;
     none wrong; every must-fail query fails. Floors: one case below each (tune 2.0, held-out 2.6, all 1.1 points)."""
     _, _, r, _ = measured
-    assert r["tune"]["right"] >= 0.94 and r["held_out"]["right"] >= 0.82 and r["all"]["right"] >= 0.90
+    assert r["tune"]["right"] >= 0.96 and r["held_out"]["right"] >= 0.84 and r["all"]["right"] >= 0.92
     assert r["all"]["wrong"] <= 0.012
     assert r["all"]["must_fail_failing"] == 1.0
 
