@@ -317,8 +317,9 @@ def _run(encoders: tuple[str, ...], weights: str | None, iou: bool, do_sweep: bo
         if do_sweep:
             r["sweep"] = sweep(rows, world["cfg"].semantics)
         r["params"] = {k: v for k, v in dataclasses.asdict(world["cfg"].semantics).items()
-                       if k in ("threshold", "margin", "negative_margin", "lexicon", "lexicon_senses", "hypernym_match",
-                                "hypernym_discount", "heatmap", "score_floor")}
+                       if k in ("threshold", "margin", "negative_margin", "lexicon", "lexicon_senses", "lexicon_candidates",
+                                "colour_share", "synonym_match", "hypernym_match", "hypernym_discount", "heatmap",
+                                "score_floor")}
         result["encoders"][name] = r
     return result
 

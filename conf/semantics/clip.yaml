@@ -13,3 +13,5 @@ threshold: 0.80
 margin: 0.03
 negative_margin: 0.02
 score_floor: 0.75
+synonym_match: 0.9       # estimates too (CLIP's unrelated prompts sit at 0.7-0.8): a WordNet phrasing must nearly name it
+hypernym_match: 0.95

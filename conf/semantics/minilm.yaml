@@ -12,6 +12,7 @@ lexicon: wordnet           # also phrase labels and queries in WordNet's words (
 lexicon_dir: null          # null: /usr/share/wordnet (Debian's wordnet-base) or another usual place
 lexicon_senses: 1          # one sense of a noun is used:
 lexicon_candidates: 3      # the one of its 3 most frequent physical-object senses whose description fits the phrase
+colour_share: 0.6          # a label is also "<colour> <label>" where 60% of its Gaussians are that basic colour
 synonym_match: 0.7         # a synonym phrasing counts when it nearly names the other side
 hypernym_match: 0.9        # a hypernym counts only when named nearly verbatim ("easy chair" -> "armchair")
 hypernym_discount: 0.05    # and scores this much below a synonym

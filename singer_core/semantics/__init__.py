@@ -18,6 +18,7 @@ from singer_core.semantics.encoder import MiniLMEncoder, TextEncoder, make_encod
 from singer_core.semantics.field import (
     Localisation,
     cluster_points,
+    colour_names,
     gaussian_similarity,
     label_cosines,
     label_embeddings,
@@ -42,6 +43,7 @@ __all__ = [
     "TextEncoder",
     "candidate_labels",
     "cluster_points",
+    "colour_names",
     "content_tokens",
     "content_words",
     "decide",

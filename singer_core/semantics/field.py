@@ -26,8 +26,9 @@ from singer_core.semantics.lexicon import Lexicon, load_lexicon
 from singer_core.semantics.params import ENCODERS, SemanticsParams
 
 # SemanticsParams re-exported: flows/config imports it here
-__all__ = ["ENCODERS", "Localisation", "SemanticsParams", "cluster_points", "gaussian_similarity", "label_cosines",
-           "label_embeddings", "locate", "query_embedding", "query_scores", "resolve", "sense_ranker"]
+__all__ = ["BASIC_COLOURS", "ENCODERS", "Localisation", "SemanticsParams", "cluster_points", "colour_names",
+           "gaussian_similarity", "label_cosines", "label_embeddings", "locate", "query_embedding", "query_scores",
+           "resolve", "sense_ranker"]
 
 
 @dataclass(frozen=True)
@@ -177,6 +178,39 @@ def _lexicon(params: SemanticsParams) -> Lexicon | None:
     return load_lexicon(params.lexicon_dir) if params.lexicon == "wordnet" else None
 
 
+# Basic colour terms (Berlin & Kay's eleven) at a typical rgb each: the name an object's own Gaussians carry.
+BASIC_COLOURS = {"black": (0.05, 0.05, 0.05), "white": (0.92, 0.92, 0.92), "grey": (0.5, 0.5, 0.5),
+                 "red": (0.75, 0.12, 0.1), "green": (0.2, 0.55, 0.25), "blue": (0.15, 0.3, 0.7),
+                 "yellow": (0.9, 0.8, 0.15), "orange": (0.9, 0.5, 0.1), "brown": (0.5, 0.33, 0.18),
+                 "pink": (0.95, 0.6, 0.7), "purple": (0.5, 0.2, 0.6)}
+_SH_C0 = 0.28209479177387814  # degree-0 spherical-harmonic constant: rgb = 0.5 + C0 * sh_dc
+
+
+def colour_names(scene: GaussianScene, share: float) -> dict[str, str]:
+    """label -> the basic colour term most of its Gaussians are nearest to, where at least ``share`` of them are
+    (every object of the label agreeing); labels already holding a colour term, or of mixed colour, get none.
+    "office chair" in the office is mostly blue: "the blue office chair" names it, the black one is another."""
+    if share > 1.0:
+        return {}
+    pal = np.array(list(BASIC_COLOURS.values()), dtype=np.float32)
+    names = list(BASIC_COLOURS)
+    rgb = np.clip(0.5 + _SH_C0 * np.asarray(scene.sh, dtype=np.float32)[:, 0, :], 0.0, 1.0)
+    nearest = ((rgb[:, None, :] - pal[None]) ** 2).sum(-1).argmin(1)
+    found: dict[str, set[str]] = {}
+    for o in scene.objects:
+        m = scene.object_ids == o.id
+        if not m.any():
+            continue
+        counts = np.bincount(nearest[m], minlength=len(names))
+        k = int(counts.argmax())
+        found.setdefault(o.label, set()).add(names[k] if counts[k] >= share * m.sum() else "")
+    out = {}
+    for label, cs in found.items():
+        if len(cs) == 1 and "" not in cs and not set(label.lower().split()) & (set(BASIC_COLOURS) | {"gray"}):
+            out[label] = next(iter(cs))
+    return out
+
+
 def sense_ranker(encoder: TextEncoder):
     """rank(phrase, senses): the senses ordered by the cosine of their description to the phrase, best first
     (stable: WordNet's frequency order breaks ties). The phrase's modifiers are the context that picks a sense."""
@@ -202,7 +236,8 @@ def label_cosines(scene: GaussianScene, query: str, encoder: TextEncoder, params
     when that reaches ``synonym_match`` (synonyms name the same thing: "dustbin" ~ "trash can"); a
     phrasing that names the other side's direct hypernym counts only when it says it nearly verbatim (cosine >=
     ``hypernym_match``: "easy chair" -> "armchair", not "kitchen appliance" ~ "fridge"), ``hypernym_discount``
-    below a synonym. A negative prompt scores its best cosine to any phrasing of the query.
+    below a synonym. A label whose Gaussians are mostly one basic colour (`colour_names`) is also phrased with it
+    ("blue office chair"). A negative prompt scores its best cosine to any phrasing of the query.
     """
     if label_emb is None:
         label_emb = label_embeddings(scene, encoder)
@@ -225,9 +260,12 @@ def label_cosines(scene: GaussianScene, query: str, encoder: TextEncoder, params
     q_syn, q_hyp = phrase(core)
     qs = np.concatenate([q[None], encoder.encode(q_syn)]) if q_syn else q[None]
     qh = encoder.encode(q_hyp)
+    colours = colour_names(scene, params.colour_share)
     cos = np.empty(len(labels))
     for i, lab in enumerate(labels):
         l_syn, l_hyp = phrase(lab)
+        if lab in colours:
+            l_syn = [f"{colours[lab]} {lab}", *l_syn]
         ls = np.concatenate([rows[i][None], encoder.encode(l_syn)]) if l_syn else rows[i][None]
         h = max(_max_cos(qh, ls), _max_cos(qs, encoder.encode(l_hyp)))
         own = float(rows[i] @ q)

@@ -42,6 +42,8 @@ class SemanticsParams:
     lexicon_candidates: how many of its physical senses, most frequent first, compete to be used: the one whose
         WordNet description the encoder finds closest to the whole phrase wins ("potted plant": the flora, not
         the factory)
+    colour_share: with the lexicon, a label is also phrased with the basic colour term ("blue office chair")
+        that at least this share of its Gaussians are nearest to (> 1: never)
     synonym_match: a synonym phrasing's cosine replaces the plain one only at this cosine or above: WordNet's
         words are evidence when they (nearly) name the other side, not when they merely share a word with it
         ("factory" -> "manufacturing plant" ~ "potted plant" 0.48 lifts nothing)
@@ -73,6 +75,7 @@ class SemanticsParams:
     lexicon_dir: str | None = None
     lexicon_senses: int = 1
     lexicon_candidates: int = 3
+    colour_share: float = 0.6
     synonym_match: float = 0.7
     hypernym_match: float = 0.9
     hypernym_discount: float = 0.05
@@ -103,6 +106,9 @@ class SemanticsParams:
             raise ConfigError(f"semantics.lexicon_senses must be >= 1, got {self.lexicon_senses}")
         if self.lexicon_candidates < 1:
             raise ConfigError(f"semantics.lexicon_candidates must be >= 1, got {self.lexicon_candidates}")
+        if not self.colour_share > 0.0:
+            raise ConfigError(f"semantics.colour_share must be > 0 (a share of Gaussians; > 1 turns colours off), "
+                              f"got {self.colour_share}")
         if not -1.0 <= self.synonym_match <= 1.0:
             raise ConfigError(f"semantics.synonym_match must be a cosine in [-1, 1], got {self.synonym_match}")
         if not -1.0 <= self.hypernym_match <= 1.0:

@@ -179,3 +179,21 @@ def test_the_phrase_picks_the_sense_and_weak_synonyms_lift_nothing(enc):
     syn, _ = lex.phrasings(["potted", "plant"], 1, 3, sense_ranker(enc))
     assert "potted flora" in syn and "potted industrial plant" not in syn
     assert "potted industrial plant" in lex.phrasings(["potted", "plant"], 1)[0]  # WordNet's first sense: the factory
+
+
+def test_an_objects_own_colour_names_it_where_its_label_does_not(enc):
+    """The office chair of the shipped office is mostly blue: "the blue office chair" is it, not the black one."""
+    from singer_core.scene.builders import build_scene
+    from singer_core.semantics import colour_names
+    from tests.configs import scene_spec
+
+    office = build_scene(scene_spec("office"))
+    names = colour_names(office, 0.6)
+    assert names["office chair"] == "blue" and names["coffee table"] == "brown"
+    assert "black office chair" not in names and "red chair" not in names  # the label already says a colour
+    params = load_group(SemanticsParams, CONF)
+    assert resolve(office, "the blue office chair", enc, params).label == "office chair"
+    with pytest.raises(QueryError, match="is ambiguous"):  # colours off: blue is in neither label
+        resolve(office, "the blue office chair", enc, dataclasses.replace(params, colour_share=1.1))
+    with pytest.raises(QueryError, match="is ambiguous.*potted plant.*tall plant|is ambiguous.*tall plant.*potted plant"):
+        resolve(office, "the green plant", enc, params)  # both plants are green: no guess
