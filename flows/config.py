@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,6 +31,7 @@ from singer_core.policy.params import RuntimeParams, TrainParams
 from singer_core.render.camera import CameraParams
 from singer_core.render.params import RenderParams
 from singer_core.scene.spec import SceneParams
+from singer_core.semantics.lexicon import resolve_lexicon
 from singer_core.semantics.params import SemanticsParams
 from singer_core.sim.params import RandomizationParams, SimParams
 
@@ -204,7 +206,18 @@ def to_typed(cfg: DictConfig) -> SingerConfig:
     except OmegaConfBaseException as e:
         raise ConfigError(f"bad config: {_one_line(e)}") from e
     assert isinstance(typed, SingerConfig)
+    semantics = resolve_lexicon(typed.semantics)
+    if semantics.lexicon != typed.semantics.lexicon and semantics.lexicon == "none":
+        _lexicon_notice()
+    typed.semantics = semantics
     return typed
+
+
+@functools.lru_cache(maxsize=1)
+def _lexicon_notice() -> None:
+    """Once per process: queries still work, paraphrases less often (see README, "Queries in your own words")."""
+    print("note: no WordNet database found, so semantics.lexicon=auto runs without it (fewer paraphrases located); "
+          "install it with `apt-get install wordnet-base`", file=sys.stderr)
 
 
 def load_config(overrides: list[str] | None = None) -> SingerConfig:

@@ -8,7 +8,7 @@ threshold: 0.46            # absolute floor on the best label's cosine
 margin: 0.06               # lead the best label needs over the runner-up, else "ambiguous"
 negatives: [wall, floor, ceiling, window, ground, sky]
 negative_margin: 0.05      # lead the best label needs over the closest negative prompt
-lexicon: wordnet           # also phrase labels and queries in WordNet's words (apt-get install wordnet-base); none: off
+lexicon: auto              # wordnet where installed (apt-get install wordnet-base), else none; wordnet: require it; none: off
 lexicon_dir: null          # null: /usr/share/wordnet (Debian's wordnet-base) or another usual place
 lexicon_senses: 1          # one sense of a noun is used:
 lexicon_candidates: 3      # the one of its 3 most frequent physical-object senses whose description fits the phrase

@@ -28,7 +28,7 @@ from singer_core.semantics.field import (
     resolve,
     sense_ranker,
 )
-from singer_core.semantics.lexicon import Lexicon, find_wordnet, load_lexicon
+from singer_core.semantics.lexicon import Lexicon, find_wordnet, load_lexicon, resolve_lexicon
 from singer_core.semantics.params import ENCODERS, HEATMAPS, LEXICONS, SemanticsParams
 
 __all__ = [
@@ -52,6 +52,7 @@ __all__ = [
     "label_cosines",
     "label_embeddings",
     "load_lexicon",
+    "resolve_lexicon",
     "locate",
     "make_encoder",
     "packaged_minilm_dir",

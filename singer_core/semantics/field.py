@@ -22,7 +22,7 @@ from singer_core.errors import QueryError
 from singer_core.scene.gaussian_scene import GaussianScene
 from singer_core.semantics.decide import Decision, candidate_labels, content_tokens, decide, query_core
 from singer_core.semantics.encoder import TextEncoder
-from singer_core.semantics.lexicon import Lexicon, load_lexicon
+from singer_core.semantics.lexicon import Lexicon, load_lexicon, resolve_lexicon
 from singer_core.semantics.params import ENCODERS, SemanticsParams
 
 # SemanticsParams re-exported: flows/config imports it here
@@ -175,6 +175,7 @@ def cluster_points(points: np.ndarray, radius: float) -> np.ndarray:
 
 # --- localisation ----------------------------------------------------------------------------------
 def _lexicon(params: SemanticsParams) -> Lexicon | None:
+    params = resolve_lexicon(params)  # "auto" outside a composed config (tests, scripts)
     return load_lexicon(params.lexicon_dir) if params.lexicon == "wordnet" else None
 
 

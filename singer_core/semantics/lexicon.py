@@ -15,6 +15,7 @@ physical object are used (a hypernym path to ``object.n.01``): "bush" the shrub,
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -22,6 +23,7 @@ from functools import lru_cache
 from pathlib import Path
 
 from singer_core.errors import ConfigError
+from singer_core.semantics.params import SemanticsParams
 
 DEFAULT_DIRS = ("/usr/share/wordnet", "/usr/local/share/wordnet", "/usr/share/wordnet/dict")
 PHYSICAL_OBJECT = 2684  # object.n.01 ("a tangible and visible entity") in data.noun (WordNet 3.0)
@@ -206,6 +208,18 @@ class Lexicon:
         syn_p = [p for p in dict.fromkeys(f"{prefix} {n}".strip() for n in syn) if p != own]
         hyp_p = [p for p in dict.fromkeys(f"{prefix} {n}".strip() for n in hyp) if p != own and p not in syn_p]
         return syn_p, hyp_p
+
+
+def resolve_lexicon(params: SemanticsParams) -> SemanticsParams:
+    """`lexicon: auto` made explicit: "wordnet" with the folder found, or "none" where no WordNet is installed.
+    The config passes through this once when it is composed, so every stage key names the lexicon that ran."""
+    if params.lexicon != "auto":
+        return params
+    try:
+        found = find_wordnet(params.lexicon_dir)
+    except ConfigError:
+        return dataclasses.replace(params, lexicon="none")
+    return dataclasses.replace(params, lexicon="wordnet", lexicon_dir=str(found))
 
 
 @lru_cache(maxsize=4)

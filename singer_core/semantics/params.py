@@ -11,7 +11,7 @@ from singer_core.errors import ConfigError
 
 ENCODERS = ("minilm", "clip")
 HEATMAPS = ("label", "query")
-LEXICONS = ("wordnet", "none")
+LEXICONS = ("auto", "wordnet", "none")
 
 
 def _words(items: list[str], key: str) -> None:
@@ -33,7 +33,9 @@ class SemanticsParams:
     negatives: prompts that are never targets (structure); scene labels equal to one are not candidates,
         and every prompt competes with the labels for the query
     negative_margin: the best label must beat the best negative prompt by at least this cosine
-    lexicon: "wordnet": labels and queries are also phrased in WordNet's words for the thing they name
+    lexicon: "auto" (default): "wordnet" where its database is installed, else "none" (the composed config
+        records which one ran, so the stage keys follow it: `lexicon.resolve_lexicon`);
+        "wordnet": labels and queries are also phrased in WordNet's words for the thing they name
         (`semantics.lexicon`: same-synset lemmas, and direct hypernyms named nearly verbatim), so "dustbin"
         finds the trash can where the encoder alone scores them 0.31; "none": the encoder's cosines alone
     lexicon_dir: the WordNet 3.0 dict folder (index.noun, data.noun, noun.exc); None: /usr/share/wordnet
@@ -71,7 +73,7 @@ class SemanticsParams:
     margin: float = 0.06
     negatives: list[str] = field(default_factory=lambda: ["wall", "floor", "ceiling", "window", "ground", "sky"])
     negative_margin: float = 0.05
-    lexicon: str = "wordnet"
+    lexicon: str = "auto"
     lexicon_dir: str | None = None
     lexicon_senses: int = 1
     lexicon_candidates: int = 3
