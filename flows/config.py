@@ -8,11 +8,15 @@ an unknown key or a wrong type fails at start-up with the key's name.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import functools
+import types
+import typing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import yaml
 from hydra import compose, initialize_config_dir
 from hydra.core.config_store import ConfigStore
 from hydra.errors import HydraException
@@ -218,8 +222,10 @@ def scene_names() -> list[str]:
 def load_scene_spec(name: str) -> SceneParams:
     """One scene's spec from conf/scene/NAME.yaml, validated against the schema.
 
-    Cached per file version (path, mtime, size): stage keys read the specs of every scene they touch, and a
-    structured merge costs ~0.1 s. SceneParams is frozen, so sharing one object is safe.
+    Cached per file version (path, mtime, size): stage keys read the specs of every scene they touch. A spec
+    OmegaConf would accept as written is read by `_plain_spec` (C YAML + the dataclasses' own checks), ~30x faster
+    than the structured merge, which stays the reference: anything `_plain_spec` is unsure of goes there, and
+    tests/test_config_loader.py checks both give equal specs. SceneParams is frozen, so sharing one object is safe.
     """
     path = CONF_DIR / "scene" / f"{name}.yaml"
     if not path.is_file():
@@ -230,8 +236,77 @@ def load_scene_spec(name: str) -> SceneParams:
 
 @functools.lru_cache(maxsize=64)
 def _scene_spec(path: str, _mtime_ns: int, _size: int) -> SceneParams:
+    spec = _plain_spec(path)
+    return spec if spec is not None else structured_scene_spec(path)
+
+
+def structured_scene_spec(path: str | Path) -> SceneParams:
+    """The reference loader: Hydra's structured merge of the YAML into `SceneParams` (errors name the key)."""
     try:
         node = OmegaConf.merge(OmegaConf.structured(SceneParams), OmegaConf.load(path))
         return OmegaConf.to_object(node)  # type: ignore[return-value]
-    except OmegaConfBaseException as e:
+    except (OmegaConfBaseException, yaml.YAMLError) as e:  # a duplicate key is a YAML error
         raise ConfigError(f"{path}: {_one_line(e)}") from e
+
+
+class _Unsure(Exception):
+    """`_plain_spec` met something only OmegaConf decides (a conversion, an interpolation, a bad value)."""
+
+
+def _plain_spec(path: str) -> SceneParams | None:
+    """`SceneParams` from a scene YAML whose every value already has its field's type (ints allowed for floats, as
+    OmegaConf converts them), or None: unknown keys, strings where numbers go, interpolations, duplicate keys or a
+    failed check are left to `structured_scene_spec`, which says what is wrong."""
+    try:
+        data = yaml.load(Path(path).read_text(), Loader=_loader())  # noqa: S506 - a SafeLoader subclass
+        return _typed(SceneParams, data)
+    except Exception:  # noqa: BLE001 - any doubt: the reference loader decides, and reports
+        return None
+
+
+@functools.cache
+def _loader() -> type:
+    """OmegaConf's YAML rules (its float resolver, no timestamps, duplicate keys refused) over libyaml's parser."""
+    from omegaconf._utils import get_yaml_loader
+
+    ref = get_yaml_loader()
+
+    class Loader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):  # type: ignore[misc]
+        yaml_implicit_resolvers = ref.yaml_implicit_resolvers
+
+        def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+            keys = [k.value for k, _ in node.value if k.tag == yaml.resolver.BaseResolver.DEFAULT_SCALAR_TAG]
+            if len(keys) != len(set(keys)):
+                raise _Unsure  # OmegaConf refuses duplicate keys
+            return super().construct_mapping(node, deep=deep)
+
+    return Loader
+
+
+def _typed(tp: Any, value: Any) -> Any:
+    """`value` as the annotated type `tp` (dataclasses, list[X], X | None, str, int, float, bool), or _Unsure."""
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise _Unsure
+        hints = typing.get_type_hints(tp)
+        names = {f.name for f in dataclasses.fields(tp) if f.init}
+        if not set(value) <= names:
+            raise _Unsure
+        return tp(**{k: _typed(hints[k], v) for k, v in value.items()})
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin in (types.UnionType, typing.Union):
+        if value is None and type(None) in args:
+            return None
+        (inner,) = [a for a in args if a is not type(None)]
+        return _typed(inner, value)
+    if origin is list:
+        if not isinstance(value, list):
+            raise _Unsure
+        return [_typed(args[0], v) for v in value]
+    if tp is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if tp in (int, bool) and type(value) is tp:
+        return value
+    if tp is str and isinstance(value, str) and "${" not in value and value != "???":
+        return value
+    raise _Unsure
