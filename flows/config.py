@@ -258,7 +258,11 @@ def _plain_spec(path: str) -> SceneParams | None:
     OmegaConf converts them), or None: unknown keys, strings where numbers go, interpolations, duplicate keys or a
     failed check are left to `structured_scene_spec`, which says what is wrong."""
     try:
-        data = yaml.load(Path(path).read_text(), Loader=_loader())  # noqa: S506 - a SafeLoader subclass
+        loader = _loader()(Path(path).read_text())  # libyaml's SafeLoader: plain data only, never objects
+        try:
+            data = loader.get_single_data()
+        finally:
+            loader.dispose()
         return _typed(SceneParams, data)
     except Exception:  # noqa: BLE001 - any doubt: the reference loader decides, and reports
         return None
