@@ -108,9 +108,10 @@ def render(
     viewpoint that looks at the query.
     """
     from flows.config import load_config
+
+    cfg = load_config(overrides)  # a bad override fails here, before the renderer's imports (torch, numba)
     from flows.render import render_views
 
-    cfg = load_config(overrides)
     out = out or Path(cfg.paths.artifacts) / "render" / cfg.scene.name
     summary = render_views(cfg, Path(out))
     for key, value in summary.items():
