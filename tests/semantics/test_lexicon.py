@@ -119,7 +119,10 @@ def test_a_missing_wordnet_fails_with_how_to_install_it(tmp_path):
 # --- the installed WordNet (Debian's wordnet-base) -----------------------------------------------------
 @pytest.fixture(scope="module")
 def wordnet() -> Lexicon:
-    return Lexicon(find_wordnet(None))
+    try:
+        return Lexicon(find_wordnet(None))
+    except ConfigError:
+        pytest.skip("WordNet is not installed here: apt-get install wordnet-base (.ci/run installs it)")
 
 
 def test_the_installed_wordnet_is_3_0_and_knows_everyday_names(wordnet):
@@ -164,7 +167,7 @@ def test_a_lemma_names_a_synset_only_in_its_own_main_sense(wordnet):
     assert "stool" not in syn and "pot" not in syn and "lavatory" in syn
 
 
-def test_the_phrase_picks_the_sense_and_weak_synonyms_lift_nothing(enc):
+def test_the_phrase_picks_the_sense_and_weak_synonyms_lift_nothing(enc, wordnet):
     """"potted plant" is the flora, not the factory; "factory" -> "manufacturing plant" must not find it."""
     params = load_group(SemanticsParams, CONF)
     scene = make_scene([("potted plant", box([0.0, 0.0, -0.4], [0.4] * 3)), ("trash can", box([2.0, 0.0, -0.4], [0.4] * 3)),
@@ -175,7 +178,7 @@ def test_the_phrase_picks_the_sense_and_weak_synonyms_lift_nothing(enc):
     labels, cos, _ = label_cosines(scene, "the factory", enc, params)
     bare = label_cosines(scene, "the factory", enc, dataclasses.replace(params, lexicon="none"))[1]
     assert cos[labels.index("potted plant")] == pytest.approx(bare[labels.index("potted plant")], abs=1e-6)
-    lex = Lexicon(find_wordnet(None))
+    lex = wordnet
     syn, _ = lex.phrasings(["potted", "plant"], 1, 3, sense_ranker(enc))
     assert "potted flora" in syn and "potted industrial plant" not in syn
     assert "potted industrial plant" in lex.phrasings(["potted", "plant"], 1)[0]  # WordNet's first sense: the factory

@@ -10,7 +10,14 @@ import pytest
 from benchmarks.bench_semantics import CASES, load_cases, outcome, rates
 from singer_core.errors import QueryError
 from singer_core.scene.builders import build_scene
-from singer_core.semantics import MiniLMEncoder, SemanticsParams, candidate_labels, label_embeddings, locate
+from singer_core.semantics import (
+    MiniLMEncoder,
+    SemanticsParams,
+    candidate_labels,
+    label_embeddings,
+    locate,
+    resolve_lexicon,
+)
 from tests.configs import load_group, scene_spec
 
 SCENES = Path(__file__).resolve().parents[2] / "conf" / "scene"
@@ -25,7 +32,11 @@ def scenes():
 
 @pytest.fixture(scope="module")
 def params() -> SemanticsParams:
-    return load_group(SemanticsParams, CONF)
+    """The shipped default (lexicon auto) as it resolves here; the floors are WordNet's (.ci/run installs it)."""
+    p = resolve_lexicon(load_group(SemanticsParams, CONF))
+    if p.lexicon == "none":
+        pytest.skip("the floors are measured with WordNet: apt-get install wordnet-base")
+    return p
 
 
 @pytest.fixture(scope="module")
