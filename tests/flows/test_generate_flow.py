@@ -86,7 +86,8 @@ def test_generate_ends_with_the_stage_summaries_and_its_peak_memory(smoke_pipeli
                           f"paths.artifacts={tmp_path}"], cwd=root, env=env, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr
     lines = res.stdout.strip().splitlines()
-    assert lines[0].split() == ["stage", "computed", "cached"] and any(ln.startswith("dataset: ") for ln in lines)
+    # Without a terminal, one log line per stage instance comes first ("[  12.3 s] shard ..."), then the summary.
+    assert ["stage", "computed", "cached"] in [ln.split() for ln in lines] and any(ln.startswith("dataset: ") for ln in lines)
     assert re.fullmatch(r"shard +[1-9]\d* +0", next(ln for ln in lines if ln.startswith("shard ")))
     m = re.fullmatch(r"peak RSS: ([\d,]+) MiB this process, ([\d,]+) MiB largest finished child process", lines[-1])
     assert m and 100 < int(m.group(1).replace(",", "")) < 64_000, lines[-1]
