@@ -58,7 +58,7 @@ eval:
         - {scene: courtyard, query: street lamp}
     - name: paraphrase
       targets:
-        - {scene: office, query: desk chair}
+        - {scene: office, query: the desk chair}     # easy's targets, asked in other words
         - {scene: living_room, query: couch}
-        - {scene: warehouse, query: fork lift truck}
-        - {scene: park, query: a bench in the park}
+        - {scene: warehouse, query: the fork-lift}
+        - {scene: park, query: the garden bench}
