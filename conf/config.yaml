@@ -17,6 +17,7 @@ defaults:
   - train: default
   - runtime: default
   - eval: default
+  - dagger: default
   - baseline: default
   - queries: office
   - runner: local

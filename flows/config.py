@@ -25,6 +25,7 @@ from singer_core.data.schema import DatasetParams
 from singer_core.dynamics import DroneParams
 from singer_core.errors import ConfigError
 from singer_core.evaluation.closed_loop import EvalParams
+from singer_core.evaluation.dagger_params import DaggerParams
 from singer_core.perception.params import PerceptionParams
 from singer_core.planning.rrt_star import RRTStarParams
 from singer_core.planning.trajectory import TrajectoryParams
@@ -120,6 +121,7 @@ class SingerConfig:
     train: TrainParams = MISSING
     runtime: RuntimeParams = MISSING
     eval: EvalParams = MISSING
+    dagger: DaggerParams = MISSING
     baseline: BaselineParams = MISSING
     queries: QueriesParams = MISSING
     runner: RunnerParams = MISSING

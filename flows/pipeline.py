@@ -110,7 +110,7 @@ def _tracked(flow_name: str, plan: Plan, ctx: StageContext, nodes: list[Node], o
     from tasks.tracking import TRACKED
 
     store = ctx.store
-    scope = [n for n in (*plan.learning, *(plan.evaluation if flow_name in ("evaluate", "pipeline") else []))
+    scope = [n for n in (*plan.training_nodes(), *(plan.evaluation if flow_name in ("evaluate", "pipeline") else []))
              if n.name in TRACKED]
     own = {n.key for n in nodes}
     todo = {n.name: n.key for n in scope if n.key in own and not store.done(n.name, n.key)}
@@ -150,8 +150,15 @@ def generation_summary(plan: Plan, store: StageStore, before: set) -> dict:
 
 
 def learning_summary(plan: Plan, store: StageStore, before: set) -> dict:
-    return {n.name: {"key": n.key, "cached": (n.name, n.key) in before, **store.record(n.name, n.key)["summary"]}
-            for n in plan.learning}
+    """Each behaviour-cloning stage's record; with DAgger rounds, "dagger": per round its stages' records."""
+    def rec(n: Node) -> dict:
+        return {"key": n.key, "cached": (n.name, n.key) in before, **store.record(n.name, n.key)["summary"]}
+
+    out = {n.name: rec(n) for n in plan.learning}
+    if plan.dagger:
+        out["dagger"] = [{"round": r.k, "fly": [rec(n) for n in r.fly], **{n.name: rec(n) for n in r.learning}}
+                         for r in plan.dagger]
+    return out
 
 
 def evaluation_summary(plan: Plan, store: StageStore, before: set) -> dict:
@@ -180,8 +187,9 @@ def train_flow(overrides: list[str] | None = None, show_progress: bool = False, 
     if not ctx.store.done("dataset", plan.dataset.key):
         raise SingerError(f"the dataset for this config ({plan.dataset.key}) does not exist yet; run `singer generate` "
                           "with the same overrides first, or `singer run` for the whole pipeline")
-    with _tracked("train", plan, ctx, plan.learning, overrides) as parent:
-        before = _run(plan, ctx, plan.learning, show_progress, log_lines, inline)
+    nodes = plan.training_nodes()  # behaviour cloning, then the DAgger rounds (dagger.rounds)
+    with _tracked("train", plan, ctx, nodes, overrides) as parent:
+        before = _run(plan, ctx, nodes, show_progress, log_lines, inline)
     return {"learn": learning_summary(plan, ctx.store, before), "mlflow_parent_run_id": parent}
 
 
@@ -224,7 +232,7 @@ def pipeline_flow(overrides: list[str] | None = None, show_progress: bool = Fals
 
 
 FLOWS = {"generate": generate_flow, "train": train_flow, "evaluate": evaluate_flow, "pipeline": pipeline_flow}
-_NODES = {"generate": Plan.generation, "train": lambda p: p.learning, "evaluate": lambda p: p.evaluation,
+_NODES = {"generate": Plan.generation, "train": Plan.training_nodes, "evaluate": lambda p: p.evaluation,
           "pipeline": Plan.nodes}
 
 

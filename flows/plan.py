@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from flows.config import SingerConfig, load_scene_spec
 from singer_core.errors import ConfigError, SingerError
 from singer_core.scene.spec import SceneParams
+from tasks import dagger as DG
 from tasks import dataset as D
 from tasks import evaluation as E
 from tasks import perception as P
@@ -40,6 +41,21 @@ class TargetPlan:
 
 
 @dataclass
+class DaggerRound:
+    """DAgger round k's nodes: per training target its flights and their shard (source k), the dataset of the expert
+    shards and every round's up to k, and [history, command, ONNX export] warm-started from round k-1."""
+
+    k: int
+    fly: list[Node]
+    shards: list[Node]
+    dataset: Node
+    learning: list[Node]
+
+    def nodes(self) -> list[Node]:
+        return [*self.fly, *self.shards, self.dataset, *self.learning]
+
+
+@dataclass
 class Plan:
     cfg: SingerConfig
     specs: dict[str, SceneParams]  # training scenes by name
@@ -59,9 +75,48 @@ class Plan:
         command = TR.train_command_node(self.dataset, history, self.cfg.train)
         return [history, command, TR.onnx_node(command)]
 
+    @functools.cached_property
+    def dagger(self) -> list[DaggerRound]:
+        """dagger.rounds rounds after behaviour cloning (none for 0). Round k flies round k-1's export (round 1 the
+        behaviour-cloned one) and its keys chain on it, so more rounds add nodes and an upstream change reaches all."""
+        cfg, d = self.cfg, self.cfg.dagger
+        if d.rounds == 0:
+            return []
+        perceive_in = P.perceive_inputs(cfg.camera, cfg.render, cfg.perception, cfg.paths.artifacts)
+        low, high = cfg.drone.u_min.tolist(), cfg.drone.u_max.tolist()
+        shards = [s for tp in self.targets for s in tp.shards]
+        command, onnx = self.learning[1], self.learning[2]
+        rounds = []
+        for k in range(1, d.rounds + 1):
+            fly, new = [], []
+            for tp in self.targets:
+                fan = f"{tp.scene_name}|{tp.query}"
+                label = f"{tp.scene_name} / {tp.query} / DAgger round {k}"
+                f = DG.dagger_fly_node(k, onnx, tp.scene, tp.centroid, tp.tree, d, cfg.eval, cfg.drone, cfg.camera,
+                                       cfg.render, cfg.sim, cfg.perception, cfg.randomization, cfg.runtime, cfg.expert,
+                                       cfg.tree_expert, cfg.trajectory, cfg.dataset.steps, cfg.seed, fan, label)
+                fly.append(f)
+                new.append(P.shard_node(tp.scene, tp.centroid, f, perceive_in, cfg.dataset, tp.scene_name, tp.query,
+                                        low, high, source=k, label=label))
+            shards = [*shards, *new]
+            dataset = D.dataset_node(shards, cfg.dataset)
+            learning = TR.dagger_learning_nodes(k, dataset, command, cfg.train, d.epochs_history, d.epochs_command)
+            rounds.append(DaggerRound(k, fly, new, dataset, learning))
+            command, onnx = learning[1], learning[2]
+        return rounds
+
+    def dagger_nodes(self) -> list[Node]:
+        """Every DAgger round's nodes, round by round."""
+        return [n for r in self.dagger for n in r.nodes()]
+
+    def training_nodes(self) -> list[Node]:
+        """What the train flow runs: behaviour cloning, then the DAgger rounds."""
+        return [*self.learning, *self.dagger_nodes()]
+
     @property
     def onnx(self) -> Node:
-        return self.learning[-1]
+        """The policy the evaluation flies: the last DAgger round's export, else the behaviour-cloned one."""
+        return self.dagger[-1].learning[-1] if self.dagger else self.learning[-1]
 
     @functools.cached_property
     def evaluation(self) -> list[Node]:
@@ -104,7 +159,7 @@ class Plan:
 
     def nodes(self) -> list[Node]:
         """The whole DAG, upstream first, without duplicates."""
-        return _unique([*self.generation(), *self.learning, *self.evaluation_nodes()])
+        return _unique([*self.generation(), *self.training_nodes(), *self.evaluation_nodes()])
 
 
 def _unique(nodes: list[Node]) -> list[Node]:

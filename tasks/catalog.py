@@ -3,6 +3,7 @@ preload read. Adding a stage means declaring it in its family module and listing
 
 from __future__ import annotations
 
+from tasks.dagger import DAGGER_FLY
 from tasks.dataset import DATASET
 from tasks.evaluation import EVALUATE_SPLIT, REPORT
 from tasks.perception import PERCEIVE, SHARD
@@ -13,7 +14,7 @@ from tasks.stage import Stage
 from tasks.training import ONNX, TRAIN_COMMAND, TRAIN_HISTORY
 
 STAGES: tuple[Stage, ...] = (SCENE, CENTROID, TREE, TRAJECTORIES, ROLLOUTS, PERCEIVE, SHARD, DATASET, TRAIN_HISTORY,
-                             TRAIN_COMMAND, ONNX, EVALUATE_SPLIT, REPORT)
+                             TRAIN_COMMAND, ONNX, DAGGER_FLY, EVALUATE_SPLIT, REPORT)
 BY_NAME: dict[str, Stage] = {s.name: s for s in STAGES}
 
 

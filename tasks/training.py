@@ -33,7 +33,10 @@ def _train_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
     stage, train = n.name, n.inputs["train"]
     report = _verified(ctx, n)
     ds_path = report.path
-    with mlflow_run(stage, ctx.resolved, {"stage": stage, "key": n.key, "dataset_key": n.upstream["dataset"]}) as run:
+    tags = {"stage": stage, "key": n.key, "dataset_key": n.upstream["dataset"]}
+    if "round" in n.inputs:  # a DAgger round (tasks.dagger): its runs say which
+        tags["dagger_round"] = str(n.inputs["round"])
+    with mlflow_run(stage, ctx.resolved, tags) as run:
         log_dataset(ds_path, report.content_digest, n.upstream["dataset"])  # lineage: the Dataset column
 
         def on_epoch(st: str, epoch: int, metrics: dict) -> None:
@@ -42,7 +45,8 @@ def _train_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
             fault_point(f"{stage}.epoch")  # test hook (tasks/faults.py)
 
         if stage == TRAIN_HISTORY.name:
-            result = fit(ds_path, train, tmp, ctx.device, on_epoch=on_epoch, stages=("history",))
+            init = ctx.input(n, "init") / "command.pt" if "init" in n.upstream else None  # DAgger: warm start
+            result = fit(ds_path, train, tmp, ctx.device, on_epoch=on_epoch, stages=("history",), init_checkpoint=init)
             best = result.best_val_loss["history"]
         else:
             result = fit(ds_path, train, tmp, ctx.device, on_epoch=on_epoch, stages=("command",),
@@ -57,8 +61,10 @@ def _train_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
                 "train_samples": result.num_train_samples, "val_samples": result.num_val_samples}
 
 
-TRAIN_HISTORY = Stage("train_history", "train history encoder", "1", "training", "train", {"dataset": "dataset"},
-                      _train_body)
+TRAIN_HISTORY = Stage("train_history", "train history encoder", "1", "training", "train",
+                      {"dataset": "dataset", "init": "train_command"}, _train_body)
+# init (DAgger round k only): round k-1's command checkpoint, every weight and the normalisation warm-started from it;
+# the command stage then starts from this stage's checkpoint as always, so it is warm too
 TRAIN_COMMAND = Stage("train_command", "train command policy", "1", "training", "train",
                       {"dataset": "dataset", "history": "train_history"}, _train_body)
 
@@ -69,6 +75,17 @@ def train_history_node(dataset: Node, train: TrainParams) -> Node:
 
 def train_command_node(dataset: Node, history: Node, train: TrainParams) -> Node:
     return node(TRAIN_COMMAND, {"train": train}, "command policy", dataset=dataset, history=history)
+
+
+def dagger_learning_nodes(k: int, dataset: Node, previous: Node, train: TrainParams, epochs_history: int,
+                          epochs_command: int) -> list[Node]:
+    """DAgger round k's [history, command, ONNX export] on its aggregated dataset, warm-started from `previous`
+    (round k-1's command node; the behaviour-cloned one for k = 1) with the round's epochs."""
+    warm = dataclasses.replace(train, epochs_history=epochs_history, epochs_command=epochs_command)
+    inputs = {"train": warm, "round": k}
+    history = node(TRAIN_HISTORY, inputs, f"history encoder (DAgger round {k})", dataset=dataset, init=previous)
+    command = node(TRAIN_COMMAND, inputs, f"command policy (DAgger round {k})", dataset=dataset, history=history)
+    return [history, command, node(ONNX, {}, f"ONNX export (DAgger round {k})", command=command)]
 
 
 # --- ONNX export ---------------------------------------------------------------------------------

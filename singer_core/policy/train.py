@@ -228,6 +228,7 @@ def train(
     on_epoch: EpochCallback | None = None,
     stages: tuple[str, ...] = STAGES,
     history_checkpoint: str | os.PathLike[str] | None = None,
+    init_checkpoint: str | os.PathLike[str] | None = None,
 ) -> TrainResult:
     """Train SV-Net on `dataset`; checkpoints go to `out_dir/{history,command}.pt`.
 
@@ -235,9 +236,13 @@ def train(
     stages: ("history", "command") both; ("history",) stage 1 only; ("command",) stage 2 from
         `history_checkpoint` (a stage-1 checkpoint of the same architecture, dataset split and image size)
     on_epoch(stage, epoch, metrics): called after every epoch with train/val losses and samples/s
+    init_checkpoint: warm start (DAgger's next round): every weight and the normalisation statistics from this
+        checkpoint of the same architecture and image size, trained on other data (no split check); the
+        statistics stay, so the weights keep meaning what they meant. Ignored when stage 2 runs from
+        `history_checkpoint` alone.
     """
     with torch_threads(params.cpu_threads):
-        return _train(dataset, params, out_dir, device, on_epoch, stages, history_checkpoint)
+        return _train(dataset, params, out_dir, device, on_epoch, stages, history_checkpoint, init_checkpoint)
 
 
 def _train(
@@ -248,12 +253,13 @@ def _train(
     on_epoch: EpochCallback | None,
     stages: tuple[str, ...],
     history_checkpoint: str | os.PathLike[str] | None,
+    init_checkpoint: str | os.PathLike[str] | None = None,
 ) -> TrainResult:
     """The training loop proper (`train` only pins the CPU thread count around it)."""
     require(bool(stages) and all(s in STAGES for s in stages) and list(stages) == sorted(stages, key=STAGES.index),
             ConfigError, f"stages must be an ordered subset of {list(STAGES)}, got {list(stages)}")
-    require("history" in stages or history_checkpoint is not None, ConfigError,
-            "training the command stage alone needs history_checkpoint (a stage-1 checkpoint)")
+    require("history" in stages or history_checkpoint is not None or init_checkpoint is not None, ConfigError,
+            "training the command stage alone needs history_checkpoint (a stage-1 checkpoint) or init_checkpoint")
     dev = torch.device(device)
     require(dev.type != "cuda" or torch.cuda.is_available(), ConfigError,
             f"device={device!r} but CUDA is not available; use device=cpu")
@@ -277,6 +283,8 @@ def _train(
         require(found == digest, CheckpointError,
                 f"history checkpoint {history_checkpoint} was trained on split {found}, this run splits {ds.path} "
                 f"into {digest} (train.seed/val_fraction/split_level or the data differ); retrain stage 1")
+    elif init_checkpoint is not None:
+        model, _ = load_checkpoint(init_checkpoint, expected=cfg)  # warm start: weights and normalisation kept
     else:
         model = SVNet(cfg)
         model.set_normalization(compute_normalization(tensors, train_idx))
