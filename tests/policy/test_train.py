@@ -193,3 +193,26 @@ def test_cuda_training_gives_a_checkpoint_that_matches_on_cpu(data, tmp_path):
          torch.randn(16, 8, generator=g) * cpu.onboard_std + cpu.onboard_mean)
     with torch.no_grad():
         np.testing.assert_allclose(gpu(*(t.cuda() for t in x)).cpu(), cpu(*x), atol=1e-4)
+
+
+def test_warm_start_keeps_every_weight_and_the_statistics_then_trains_from_there(stage1, data, tmp_path):
+    """DAgger's next round (init_checkpoint): on other data, the run starts from the checkpoint's weights and keeps its
+    normalisation (a fresh run would take the new data's), so one epoch lands near where the first run ended."""
+    params, res1, _ = stage1
+    p2 = TrainParams(**{**params.__dict__, "epochs_command": 4, "max_batches_per_epoch": 25})
+    first = train(data, p2, tmp_path / "bc", stages=("command",), history_checkpoint=res1.checkpoints["history"])
+    other = make_dataset(tmp_path / "other", n_rollouts=32, seed=1)
+    zero = TrainParams(**{**params.__dict__, "epochs_history": 0, "epochs_command": 0})
+    warm0 = train(other, zero, tmp_path / "w0", stages=("history",), init_checkpoint=first.checkpoints["command"])
+    a = read_checkpoint(first.checkpoints["command"])["state_dict"]
+    b = read_checkpoint(warm0.checkpoints["history"])["state_dict"]
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    cold0 = train(other, zero, tmp_path / "c0", stages=("history",))
+    c = read_checkpoint(cold0.checkpoints["history"])["state_dict"]
+    stats = [k for k in a if k.endswith(("_mean", "_std"))]
+    assert stats and any(not torch.equal(a[k], c[k]) for k in stats)  # the fresh run took the new data's statistics
+    p1 = TrainParams(**{**params.__dict__, "epochs_command": 1, "max_batches_per_epoch": 25})
+    warm = train(other, p1, tmp_path / "w1", stages=("command",), history_checkpoint=warm0.checkpoints["history"])
+    cold = train(other, p1, tmp_path / "c1")  # both stages from scratch on the same data, same command epochs
+    cold_val = [h["val_loss"] for h in cold.history if h["stage"] == "command"]
+    assert warm.history[0]["val_loss"] < 0.8 * cold_val[0], (warm.history, cold_val)
