@@ -98,7 +98,8 @@ class Plan:
                 new.append(P.shard_node(tp.scene, tp.centroid, f, perceive_in, cfg.dataset, tp.scene_name, tp.query,
                                         low, high, source=k, label=label))
             shards = [*shards, *new]
-            dataset = D.dataset_node(shards, cfg.dataset)
+            ds = D.dataset_node(shards, cfg.dataset)
+            dataset = Node(ds.stage, ds.inputs, ds.upstream, f"dataset (DAgger round {k})")  # the label is not in the key
             learning = TR.dagger_learning_nodes(k, dataset, command, cfg.train, d.epochs_history, d.epochs_command)
             rounds.append(DaggerRound(k, fly, new, dataset, learning))
             command, onnx = learning[1], learning[2]

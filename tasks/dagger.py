@@ -13,25 +13,27 @@ from __future__ import annotations
 import dataclasses
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from singer_core.control.mpc import MPCParams
-from singer_core.control.tree_expert import TreeExpertParams
-from singer_core.dynamics import DroneParams
-from singer_core.evaluation.closed_loop import EvalParams
-from singer_core.evaluation.dagger_params import DaggerParams
-from singer_core.perception.params import PerceptionParams
-from singer_core.planning.trajectory import TrajectoryParams
-from singer_core.policy.runtime import RuntimeParams
-from singer_core.render.camera import CameraParams
-from singer_core.render.params import RenderParams
-from singer_core.sim import SimParams
-from singer_core.sim.rollouts import RandomizationParams
 from tasks.planning import seed_sequence
-from tasks.rollouts import CASADI_LOCK
 from tasks.scene import centroid_query, load_centroid, load_scene
 from tasks.stage import Node, Stage, StageContext, drop, node
+
+if TYPE_CHECKING:  # the signatures' types only: planning a DAgger round imports no simulator, MPC or torch
+    from singer_core.control.mpc import MPCParams
+    from singer_core.control.tree_expert import TreeExpertParams
+    from singer_core.dynamics import DroneParams
+    from singer_core.evaluation.closed_loop import EvalParams
+    from singer_core.evaluation.dagger_params import DaggerParams
+    from singer_core.perception.params import PerceptionParams
+    from singer_core.planning.trajectory import TrajectoryParams
+    from singer_core.policy.runtime import RuntimeParams
+    from singer_core.render.camera import CameraParams
+    from singer_core.render.params import RenderParams
+    from singer_core.sim import SimParams
+    from singer_core.sim.rollouts import RandomizationParams
 
 ROUND_IDS = 1_000_000  # round k's flights get branch / rollout ids k * ROUND_IDS + trial: clear of the expert's
 # The evaluation's start and ending protocol; the rest of `eval` (splits, trial counts, its seed, videos, the rungs,
@@ -70,6 +72,7 @@ def _fly_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
     from singer_core.policy.runtime import PolicyRuntime
     from singer_core.render import make_renderer
     from singer_core.threads import torch_threads
+    from tasks.rollouts import CASADI_LOCK
 
     inp, k = n.inputs, n.inputs["round"]
     d: DaggerParams = inp["dagger"]
@@ -88,25 +91,29 @@ def _fly_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
     runtime = PolicyRuntime(onnx_session(ctx.input(n, "onnx") / "policy.onnx"), inp["runtime"])
     renderer = make_renderer(sc, setup.camera, setup.render, setup.device)
 
-    def fly(ctrl, name: str, lo: int, hi: int) -> list:
+    def fly(make, name: str, lo: int, hi: int) -> list:
+        """make(a) -> the controller of the batch starting at a (the mixture's coins get a stream per batch)."""
         out = []
         for a in range(lo, hi, d.batch_size):
             c = slice(a, min(hi, a + d.batch_size))
-            out += fly_trials(ctrl, task, setup, params, x0[c], theta[c], name=name, first_trial=a - lo, renderer=renderer)
+            out += fly_trials(make(a), task, setup, params, x0[c], theta[c], name=name, first_trial=a - lo,
+                              renderer=renderer)
         return out
 
     t0 = time.perf_counter()
     with CASADI_LOCK:  # the MPC is built (and, for β > 0, solved) under the lock: CasADi is not thread-safe
         expert = TreeExpert(inp["tree_expert"], MPCExpert(inp["expert"], inp["drone"]), inp["trajectory"])
     experts = ExpertController(expert, {(sc.name, query): tree}, inp["sim"].collision_min_opacity)
-    mixed = MixedController(runtime, experts, beta, seed=coin_seed)
+    def mixed(a: int) -> MixedController:
+        return MixedController(runtime, experts, beta, seed=coin_seed + a)
+
     with torch_threads(ctx.threads):
         if beta > 0:
             with CASADI_LOCK:
                 flights = fly(mixed, f"dagger{k}", 0, d.starts)
         else:
             flights = fly(mixed, f"dagger{k}", 0, d.starts)
-        held = fly(PolicyController(runtime), f"dagger{k} held-out", d.starts, d.starts + d.held_out)
+        held = fly(lambda a: PolicyController(runtime), f"dagger{k} held-out", d.starts, d.starts + d.held_out)
     fly_s = time.perf_counter() - t0
     t1 = time.perf_counter()
     emap = ExpertMap.build(tree, sc.opaque_points(inp["sim"].collision_min_opacity))

@@ -1,0 +1,70 @@
+"""DAgger rounds in the plan: rounds 0 is today's plan, more rounds only add nodes, an upstream change reaches every
+round, and round k flies round k-1's export while the evaluation flies the last one."""
+
+from __future__ import annotations
+
+import pytest
+
+from flows.config import load_config
+from flows.plan import make_plan
+
+QUICK = ["experiment=quick", "paths.artifacts=/nonexistent-dagger-plan"]  # plans only: nothing is read or written
+
+
+def keys(plan) -> set[tuple[str, str]]:
+    return {(n.name, n.key) for n in plan.nodes()}
+
+
+@pytest.fixture(scope="module")
+def plans():
+    return {r: make_plan(load_config([*QUICK, f"dagger.rounds={r}"])) for r in (0, 1, 2)}
+
+
+def test_rounds_zero_is_plain_behaviour_cloning_and_reads_no_dagger_setting(plans):
+    p0 = plans[0]
+    assert p0.dagger == [] and p0.onnx is p0.learning[-1]
+    assert not any(n.name == "dagger_fly" for n in p0.nodes())
+    other = make_plan(load_config([*QUICK, "dagger.starts=3", "dagger.beta=[0.5,0.2]", "dagger.epochs_command=1"]))
+    assert keys(other) == keys(p0)  # no rounds-0 node reads the dagger group: today's keys stay
+
+
+def test_one_round_per_target_flight_shard_then_dataset_training_export(plans):
+    p0, p1 = plans[0], plans[1]
+    (r1,) = p1.dagger
+    assert [n.name for n in r1.fly] == ["dagger_fly"] * len(p1.targets) == ["dagger_fly", "dagger_fly"]
+    assert all(s.inputs["source"] == 1 and s.upstream["rollouts"] == f.key for s, f in zip(r1.shards, r1.fly))
+    assert all(f.upstream["onnx"] == p0.onnx.key for f in r1.fly)  # round 1 flies the behaviour-cloned policy
+    assert all(f.upstream["tree"] == t.tree.key for f, t in zip(r1.fly, p1.targets))
+    expert_shards = [s.key for t in p1.targets for s in t.shards]
+    assert [r1.dataset.upstream[k] for k in sorted(r1.dataset.upstream)] == [*expert_shards, *(s.key for s in r1.shards)]
+    history, command, onnx = r1.learning
+    assert history.upstream["init"] == p0.learning[1].key and history.upstream["dataset"] == r1.dataset.key
+    assert command.upstream["history"] == history.key and onnx.upstream["command"] == command.key
+    assert p1.onnx is onnx and all(s.upstream["onnx"] == onnx.key for s in p1.evaluation[:-1])
+    assert keys(p0) - keys(p1) == {(n.name, n.key) for n in p0.evaluation}  # only the evaluation moves on
+
+
+def test_a_second_round_only_adds_its_nodes_and_chains_on_the_first(plans):
+    p1, p2 = plans[1], plans[2]
+    r1, r2 = p2.dagger
+    assert [n.key for n in r1.nodes()] == [n.key for n in p1.dagger[0].nodes()]
+    added = keys(p2) - keys(p1)
+    assert {(n.name, n.key) for n in r2.nodes()} <= added
+    assert added - {(n.name, n.key) for n in r2.nodes()} == {(n.name, n.key) for n in p2.evaluation}
+    assert all(f.upstream["onnx"] == r1.learning[-1].key for f in r2.fly)
+    assert r2.learning[0].upstream["init"] == r1.learning[1].key
+    assert set(r1.dataset.upstream.values()) < set(r2.dataset.upstream.values())  # aggregated: round 1's shards stay
+    assert {f.key for f in r2.fly}.isdisjoint(f.key for f in r1.fly)  # each round draws its own starts
+
+
+def test_an_upstream_change_changes_every_rounds_keys(plans):
+    p2 = plans[2]
+    other = make_plan(load_config([*QUICK, "dagger.rounds=2", "planner.iterations=1400"]))
+    for a, b in zip(p2.dagger, other.dagger):
+        assert {n.key for n in a.nodes()}.isdisjoint(n.key for n in b.nodes())
+    retrained = make_plan(load_config([*QUICK, "dagger.rounds=2", "train.lr=3e-4"]))  # round 1 flies the retrained policy
+    for a, b in zip(p2.dagger, retrained.dagger):
+        assert {n.key for n in a.nodes()}.isdisjoint(n.key for n in b.nodes())
+    beta = make_plan(load_config([*QUICK, "dagger.rounds=2", "dagger.beta=[0.0,0.5]"]))  # round 2's β only
+    assert [n.key for n in beta.dagger[0].nodes()] == [n.key for n in p2.dagger[0].nodes()]
+    assert {n.key for n in beta.dagger[1].fly}.isdisjoint(n.key for n in p2.dagger[1].fly)
