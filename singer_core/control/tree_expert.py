@@ -240,8 +240,10 @@ class TreeExpert:
             traj = shape_trajectory(path, emap.tree.centroid, self.trajectory, self.drone, v0=v0)
         except TrajectoryError:
             return None
-        clear = emap.solid.query(traj.position)[0].min()
-        return traj if clear >= self.drone.radius + self.trajectory.clearance_margin else None
+        need = self.drone.radius + self.trajectory.clearance_margin
+        # only whether some point comes closer than `need`: the bounded query prunes the k-d tree (~7x faster)
+        near = emap.solid.query(traj.position, distance_upper_bound=need)[0]
+        return traj if not np.any(near < need) else None
 
     def _hold(self, position: Array, centroid: Array) -> Trajectory:
         return hold_trajectory(position, centroid, self.drone, self.mpc.horizon * self.drone.dt)
