@@ -86,3 +86,20 @@ def test_expert_labels_of_expert_flights_replay_them(task, tree, expert):
             x = step(DRONE, x[None], batch.actions[w, k][None].astype(np.float64), batch.theta[w].astype(np.float64))[0]
         gaps.append(np.linalg.norm(x[:3] - batch.states[w, 10, :3]))
     assert np.median(gaps) < 0.03 and max(gaps) < 0.15
+
+
+def test_dagger_config_loads_and_bad_values_name_the_key():
+    from singer_core.evaluation.dagger_params import DaggerParams
+    from tests.configs import load_group
+
+    d = load_group(DaggerParams, "dagger/default")
+    assert d.rounds == 0  # plain behaviour cloning unless asked
+    sched = DaggerParams(beta=[1.0, 0.5])
+    assert [sched.beta_of(k) for k in (1, 2, 3)] == [1.0, 0.5, 0.5]  # the last entry repeats
+    for bad, key in [({"rounds": -1}, "dagger.rounds"), ({"starts": 0}, "dagger.starts"),
+                     ({"beta": [1.5]}, "dagger.beta"), ({"beta": []}, "dagger.beta"),
+                     ({"epochs_command": -2}, "dagger.epochs_command")]:
+        with pytest.raises(ConfigError, match=key):
+            DaggerParams(**bad)
+    with pytest.raises(ConfigError, match="from 1"):
+        sched.beta_of(0)
