@@ -21,19 +21,17 @@ from tasks.planning import seed_sequence
 from tasks.scene import centroid_query, load_centroid, load_scene
 from tasks.stage import Node, Stage, StageContext, drop, node
 
-if TYPE_CHECKING:  # the signatures' types only: planning a DAgger round imports no simulator, MPC or torch
-    from singer_core.control.mpc import MPCParams
-    from singer_core.control.tree_expert import TreeExpertParams
-    from singer_core.dynamics import DroneParams
-    from singer_core.evaluation.closed_loop import EvalParams
+if TYPE_CHECKING:  # the signatures' types only
+    from singer_core.control.params import MPCParams, TreeExpertParams
+    from singer_core.dynamics.params import DroneParams
     from singer_core.evaluation.dagger_params import DaggerParams
+    from singer_core.evaluation.params import EvalParams
     from singer_core.perception.params import PerceptionParams
-    from singer_core.planning.trajectory import TrajectoryParams
-    from singer_core.policy.runtime import RuntimeParams
+    from singer_core.planning.params import TrajectoryParams
+    from singer_core.policy.params import RuntimeParams
     from singer_core.render.camera import CameraParams
     from singer_core.render.params import RenderParams
-    from singer_core.sim import SimParams
-    from singer_core.sim.rollouts import RandomizationParams
+    from singer_core.sim.params import RandomizationParams, SimParams
 
 ROUND_IDS = 1_000_000  # round k's flights get branch / rollout ids k * ROUND_IDS + trial: clear of the expert's
 # The evaluation's start and ending protocol; the rest of `eval` (splits, trial counts, its seed, videos, the rungs,

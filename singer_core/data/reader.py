@@ -40,14 +40,13 @@ from singer_core.data.schema import (
     PART_FORMAT,
     SCHEMA_VERSION,
     SPECS,
+    SPLIT_LEVELS,
     WINDOW_KEYS,
     DatasetError,
     DatasetParams,
     array_sha256,
 )
 from singer_core.errors import SingerError
-
-SPLIT_LEVELS = ("scene", "query", "tree", "branch", "rollout")
 
 
 class SingerDataset:
