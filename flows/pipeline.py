@@ -150,14 +150,13 @@ def generation_summary(plan: Plan, store: StageStore, before: set) -> dict:
 
 
 def learning_summary(plan: Plan, store: StageStore, before: set) -> dict:
-    """Each behaviour-cloning stage's record; with DAgger rounds, "dagger": per round its stages' records."""
+    """Each training stage's record: behaviour cloning's, then each DAgger round's."""
     def rec(n: Node) -> dict:
         return {"key": n.key, "cached": (n.name, n.key) in before, **store.record(n.name, n.key)["summary"]}
 
     out = {n.name: rec(n) for n in plan.learning}
-    if plan.dagger:
-        out["dagger"] = [{"round": r.k, "fly": [rec(n) for n in r.fly], **{n.name: rec(n) for n in r.learning}}
-                         for r in plan.dagger]
+    for r in plan.dagger:  # "<stage> (DAgger round k)": the CLI prints one line each, as for behaviour cloning
+        out |= {f"{n.name} (DAgger round {r.k})": rec(n) for n in r.learning}
     return out
 
 
