@@ -51,8 +51,6 @@ from singer_core.sim import SimParams, Simulator, find_viewpoint
 from singer_core.sim.rollouts import RandomizationParams
 
 OBS_KEYS = ("t", "altitude", "velocity", "quat", "semantic", "image")
-# The evaluation ladder, on the same trials: the privileged tree expert (the ceiling of imitation), the vision policy,
-# the classical baseline.
 PRIVILEGED_KEYS = ("state", "theta", "target", "active")
 OUTCOMES = ("goal", "within_1m", "beyond_1m", "not_in_view", "collision")
 SUCCESS_OUTCOMES = ("goal", "within_1m", "beyond_1m")
@@ -155,7 +153,8 @@ def prepare_task(scene: GaussianScene, query: str, encoder: Any, semantics: Any)
 
     emb = label_embeddings(scene, encoder)
     loc = locate(scene, query, encoder, semantics, label_emb=emb)
-    return EvalTask(scene, query, loc.centroid, query_scores(scene, emb, query_embedding(encoder, query, semantics), semantics))
+    scores = query_scores(scene, emb, query_embedding(encoder, query, semantics), semantics, label=loc.label)
+    return EvalTask(scene, query, loc.centroid, scores)
 
 
 # --- results ------------------------------------------------------------------------------------------

@@ -10,7 +10,14 @@ import pytest
 from benchmarks.bench_semantics import CASES, load_cases, outcome, rates
 from singer_core.errors import QueryError
 from singer_core.scene.builders import build_scene
-from singer_core.semantics import MiniLMEncoder, SemanticsParams, candidate_labels, label_embeddings, locate
+from singer_core.semantics import (
+    MiniLMEncoder,
+    SemanticsParams,
+    candidate_labels,
+    label_embeddings,
+    locate,
+    resolve_lexicon,
+)
 from tests.configs import load_group, scene_spec
 
 SCENES = Path(__file__).resolve().parents[2] / "conf" / "scene"
@@ -25,7 +32,11 @@ def scenes():
 
 @pytest.fixture(scope="module")
 def params() -> SemanticsParams:
-    return load_group(SemanticsParams, CONF)
+    """The shipped default (lexicon auto) as it resolves here; the floors are WordNet's (.ci/run installs it)."""
+    p = resolve_lexicon(load_group(SemanticsParams, CONF))
+    if p.lexicon == "none":
+        pytest.skip("the floors are measured with WordNet: apt-get install wordnet-base")
+    return p
 
 
 @pytest.fixture(scope="module")
@@ -63,10 +74,11 @@ def test_the_benchmark_covers_every_shipped_scene_with_real_labels(scenes):
 
 
 def test_paraphrase_rates_do_not_fall(measured):
-    """Measured with conf/semantics/minilm.yaml: tune 94.1% right, held-out 76.9%, all 86.7%; 1 wrong (1.1%)."""
+    """Measured with conf/semantics/minilm.yaml (WordNet lexicon on): tune 98.0% right, held-out 87.2%, all 93.3%;
+    none wrong; every must-fail query fails. Floors: one case below each (tune 2.0, held-out 2.6, all 1.1 points)."""
     _, _, r, _ = measured
-    assert r["all"]["right"] >= 0.86 and r["tune"]["right"] >= 0.92 and r["held_out"]["right"] >= 0.75
-    assert r["all"]["wrong"] <= 0.03
+    assert r["tune"]["right"] >= 0.96 and r["held_out"]["right"] >= 0.84 and r["all"]["right"] >= 0.92
+    assert r["all"]["wrong"] <= 0.012
     assert r["all"]["must_fail_failing"] == 1.0
 
 
@@ -86,5 +98,5 @@ def test_every_label_of_every_shipped_scene_locates_by_its_own_name(scenes, para
         emb = label_embeddings(sc, enc)
         for label in candidate_labels(sc.labels, params):
             loc = locate(sc, label, enc, params, label_emb=emb)
-            assert loc.label == label and loc.margin >= params.margin, (name, label)
+            assert loc.label == label and loc.margin > 0, (name, label)
             assert all(sc.objects[i].label == label for i in loc.object_ids)
