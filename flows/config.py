@@ -28,6 +28,7 @@ from singer_core.control.params import BaselineParams, MPCParams, TreeExpertPara
 from singer_core.data.schema import DatasetParams
 from singer_core.dynamics.params import DroneParams
 from singer_core.errors import ConfigError
+from singer_core.evaluation.dagger_params import DaggerParams
 from singer_core.evaluation.params import EvalParams
 from singer_core.perception.params import PerceptionParams
 from singer_core.planning.params import RRTStarParams, TrajectoryParams
@@ -122,6 +123,7 @@ class SingerConfig:
     train: TrainParams = MISSING
     runtime: RuntimeParams = MISSING
     eval: EvalParams = MISSING
+    dagger: DaggerParams = MISSING
     baseline: BaselineParams = MISSING
     queries: QueriesParams = MISSING
     runner: RunnerParams = MISSING

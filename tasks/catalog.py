@@ -3,6 +3,7 @@ preload read. Adding a stage means declaring it in its family module and listing
 
 from __future__ import annotations
 
+from tasks.dagger import DAGGER_FLY
 from tasks.dataset import DATASET
 from tasks.evaluation import EVALUATE_SPLIT, REPORT
 from tasks.perception import SHARD
@@ -13,7 +14,7 @@ from tasks.stage import Stage
 from tasks.training import ONNX, ONNX_STATE, TRAIN_COMMAND, TRAIN_COMMAND_STATE, TRAIN_HISTORY
 
 STAGES: tuple[Stage, ...] = (SCENE, CENTROID, TREE, TRAJECTORIES, ROLLOUTS, SHARD, DATASET, TRAIN_HISTORY, TRAIN_COMMAND,
-                             ONNX, TRAIN_COMMAND_STATE, ONNX_STATE, EVALUATE_SPLIT, REPORT)
+                             ONNX, TRAIN_COMMAND_STATE, ONNX_STATE, DAGGER_FLY, EVALUATE_SPLIT, REPORT)
 BY_NAME: dict[str, Stage] = {s.name: s for s in STAGES}
 
 

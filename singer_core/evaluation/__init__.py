@@ -15,6 +15,7 @@ from singer_core.lazy import lazy_exports
 
 __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     "params": ("EvalParams", "EvalSplit", "EvalTarget"),
+    "dagger_params": ("DaggerParams",),
     "closed_loop": (
         "FAILURE_OUTCOMES", "OBS_KEYS", "OUTCOMES", "PRIVILEGED_KEYS", "SUCCESS_OUTCOMES", "Controller", "EvalTask",
         "EvaluationError", "FlightSetup", "PolicyController", "PrivilegedController", "TrialResult", "classify",
