@@ -154,7 +154,7 @@ def learning_summary(plan: Plan, store: StageStore, before: set) -> dict:
     def rec(n: Node) -> dict:
         return {"key": n.key, "cached": (n.name, n.key) in before, **store.record(n.name, n.key)["summary"]}
 
-    out = {n.name: rec(n) for n in plan.learning}
+    out = {n.name: rec(n) for n in (*plan.learning, *plan.state_learning)}
     for r in plan.dagger:  # "<stage> (DAgger round k)": the CLI prints one line each, as for behaviour cloning
         out |= {f"{n.name} (DAgger round {r.k})": rec(n) for n in r.learning}
     return out

@@ -110,8 +110,9 @@ class Plan:
         return [n for r in self.dagger for n in r.nodes()]
 
     def training_nodes(self) -> list[Node]:
-        """What the train flow runs: behaviour cloning, then the DAgger rounds."""
-        return [*self.learning, *self.dagger_nodes()]
+        """What the train flow runs: behaviour cloning, the state-input rung's chain (when evaluated), then the DAgger
+        rounds, so `singer train` leaves nothing for the evaluation splits to train on demand."""
+        return [*self.learning, *self.state_learning, *self.dagger_nodes()]
 
     @property
     def onnx(self) -> Node:
@@ -169,7 +170,7 @@ class Plan:
 
     def nodes(self) -> list[Node]:
         """The whole DAG, upstream first, without duplicates."""
-        return _unique([*self.generation(), *self.training_nodes(), *self.state_learning, *self.evaluation_nodes()])
+        return _unique([*self.generation(), *self.training_nodes(), *self.evaluation_nodes()])
 
 
 def _unique(nodes: list[Node]) -> list[Node]:
