@@ -57,15 +57,16 @@ def wait_http(url: str, timeout: float) -> None:
 
 @pytest.fixture(scope="session")
 def prefect_server():
-    """Start `prefect server start` on a free loopback port; every flow in the session uses it."""
+    """A Prefect API server on a free loopback port that dies with the test session; every flow in it uses it."""
     home = Path(tempfile.mkdtemp(prefix="singer-prefect-"))
     port = free_port()
     env = {**os.environ, "PREFECT_HOME": str(home), "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
            "PREFECT_UI_ENABLED": "false", "PREFECT_LOGGING_LEVEL": "WARNING"}
     env.pop("PREFECT_API_URL", None)
     log = open(home / "server.log", "w")
-    proc = subprocess.Popen([sys.executable, "-m", "prefect", "server", "start", "--host", "127.0.0.1", "--port",
-                             str(port)], env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    # the body `singer` runs for its temporary server: it ends with this pytest process, even one killed with -9
+    proc = subprocess.Popen([sys.executable, "-m", "flows.servers", str(os.getpid()), str(port)], env=env, stdout=log,
+                            stderr=subprocess.STDOUT, start_new_session=True)
     url = f"http://127.0.0.1:{port}/api"
     try:
         wait_http(url + "/health", 120)
