@@ -62,3 +62,7 @@ eval:
         - {scene: living_room, query: couch}
         - {scene: warehouse, query: the fork-lift}
         - {scene: park, query: the garden bench}
+dagger:
+  rounds: 1          # one round on the policy's own flights (quick preset: easy 25% -> 95% goal, docs/flight.md)
+  starts: 4          # flights per training target (48 in all, ~7k expert labels at ~50-150 ms each on 2 cores)
+  held_out: 2        # the round's own goal rate, per target
