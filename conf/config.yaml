@@ -24,7 +24,7 @@ defaults:
   - tracking: default
   - paths: default
   - _self_
-  - experiment: quick     # preset applied last: smoke | quick | paper (conf/experiment/)
+  - experiment: quick     # preset applied last: smoke | quick | standard | paper (conf/experiment/)
 
 query: office chair   # the language query of `singer render` (any phrasing; matched against the scene's labels)
 pose: []              # [x, y, z, yaw_deg] for `singer render`; empty picks a free view of the query
