@@ -66,7 +66,7 @@ def render_views(cfg: SingerConfig, out: Path) -> dict:
         rng = np.random.default_rng(cfg.seed)
         x0 = find_viewpoint(
             scene.opaque_points(cfg.sim.collision_min_opacity), scene.bounds_min, scene.bounds_max, loc.centroid,
-            clearance=2 * cfg.drone.radius, distance=(2.0, 4.5), rng=rng,
+            clearance=2 * cfg.drone.radius, distance=(2.0, 4.5), rng=rng, object_points=loc.points,
         )
     state = sim.reset(x0[None])
     info = sim.info(state)

@@ -1,8 +1,8 @@
 """Closed-loop evaluation: controllers fly randomised trials towards a language query, in lockstep.
 
-A trial starts hovering at a free viewpoint ``start_distance`` metres from the query's centroid
-(`find_viewpoint`, at the centroid's height clamped to ``altitude`` as the planner does, plus jitter),
-its heading turned by up to ``yaw_jitter_deg`` while the centroid stays in view, with θ = (mass,
+A trial starts hovering at a free viewpoint ``start_distance`` metres from the query object's nearest
+Gaussian (`find_viewpoint` with the object's points, at the centroid's height clamped to ``altitude`` as
+the planner does, plus jitter), its heading turned by up to ``yaw_jitter_deg`` while the object stays in view, with θ = (mass,
 k_th) randomised as in training. At the on-board perception rate (``perception.rate_hz``, 12 Hz: the
 control steps where an update is due) the simulator renders the batch and the perception backend turns
 the similarity channel into the turbo heatmap (normalised against the highest score seen so far in the
@@ -47,7 +47,7 @@ from singer_core.render.base import Renderer
 from singer_core.render.camera import CameraParams
 from singer_core.render.params import RenderParams
 from singer_core.scene.gaussian_scene import GaussianScene
-from singer_core.sim import SimParams, Simulator, find_viewpoint
+from singer_core.sim import SimParams, Simulator, find_viewpoint, without_object
 from singer_core.sim.rollouts import RandomizationParams
 
 OBS_KEYS = ("t", "altitude", "velocity", "quat", "semantic", "image")
@@ -138,12 +138,14 @@ class FlightSetup:
 @dataclass
 class EvalTask:
     """One (scene, query) ready to fly: target [3] world m (the located centroid) and similarity [N]
-    per-Gaussian score splatted as the semantic channel (semantics.query_scores)."""
+    per-Gaussian score splatted as the semantic channel (semantics.query_scores); points [K, 3] the located
+    object's own Gaussians (Localisation.points), so starts see it as an object, or None (they aim at the centroid)."""
 
     scene: GaussianScene
     query: str
     target: np.ndarray
     similarity: np.ndarray
+    points: np.ndarray | None = None
 
 
 def prepare_task(scene: GaussianScene, query: str, encoder: Any, semantics: Any) -> EvalTask:
@@ -154,7 +156,7 @@ def prepare_task(scene: GaussianScene, query: str, encoder: Any, semantics: Any)
     emb = label_embeddings(scene, encoder)
     loc = locate(scene, query, encoder, semantics, label_emb=emb)
     scores = query_scores(scene, emb, query_embedding(encoder, query, semantics), semantics, label=loc.label)
-    return EvalTask(scene, query, loc.centroid, scores)
+    return EvalTask(scene, query, loc.centroid, scores, loc.points)
 
 
 # --- results ------------------------------------------------------------------------------------------
@@ -221,13 +223,16 @@ def classify(collided: bool, out_of_bounds: bool, reached: bool, in_view_end: bo
 # --- starts -------------------------------------------------------------------------------------------
 def sample_starts(task: EvalTask, setup: FlightSetup, params: EvalParams, rng: np.random.Generator,
                   n: int) -> tuple[np.ndarray, np.ndarray]:
-    """n hovering start states x0 [n, 10] with the centroid in view, and θ [n, 2] randomised like training."""
+    """n hovering start states x0 [n, 10] with the object in view (the centroid when task.points is None), and
+    θ [n, 2] randomised like training."""
     if params.start_distance[0] <= setup.sim.goal_radius:
         raise ConfigError(f"eval.start_distance[0]={params.start_distance[0]} must exceed sim.goal_radius="
                           f"{setup.sim.goal_radius}, or trials would start inside the goal region")
     scene, target = task.scene, np.asarray(task.target, dtype=np.float64)
     solid = scene.opaque_points(setup.sim.collision_min_opacity)
-    tree = cKDTree(solid)
+    obj = task.points
+    tree = cKDTree(solid if obj is None else without_object(solid, obj))
+    seen = target[None] if obj is None else obj[np.linspace(0, len(obj) - 1, min(len(obj), 256)).astype(int)]
     lo_h, hi_h = params.altitude
     x0 = np.empty((n, 10))
     for i in range(n):
@@ -235,11 +240,12 @@ def sample_starts(task: EvalTask, setup: FlightSetup, params: EvalParams, rng: n
             h = float(np.clip(-target[2], lo_h, hi_h)) + rng.uniform(-params.altitude_jitter, params.altitude_jitter)
             z = float(np.clip(-h, scene.bounds_min[2], scene.bounds_max[2]))
             x = find_viewpoint(solid, scene.bounds_min, scene.bounds_max, target, params.start_clearance,
-                               tuple(params.start_distance), rng, altitude=z, tree=tree)
+                               tuple(params.start_distance), rng, altitude=z, tree=tree, object_points=obj)
             base_yaw = float(yaw_of(x[6:10]))
             for jitter in [*rng.uniform(-1, 1, 8) * math.radians(params.yaw_jitter_deg), 0.0]:
                 q = quat_from_euler(0.0, 0.0, base_yaw + jitter)
-                if setup.camera.in_view(x[None, :3], q[None], target[None])[0]:
+                if setup.camera.in_view(np.repeat(x[None, :3], len(seen), 0), np.repeat(q[None], len(seen), 0),
+                                        seen).any():
                     x[6:10] = q
                     break
             else:

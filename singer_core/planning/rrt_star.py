@@ -185,7 +185,7 @@ class RRTStar:
         obstacles = PlanarObstacles(points, z, p.band_half_height, p.rho)
         c_xy = centroid[:2]
         mu_free = self._free_area(obstacles, lo, hi, c_xy, z)
-        root = self._choose_root(obstacles, lo, hi, c_xy)
+        root, r1 = self._choose_root(obstacles, lo, hi, c_xy)
         gamma = p.gamma_scale * 2.0 * (1.0 + 1.0 / DIM) ** (1.0 / DIM) * (mu_free / UNIT_BALL_2D) ** (1.0 / DIM)
         xy, parent, cost, rewires = self._grow(obstacles, lo, hi, c_xy, root, gamma, rng)
         if len(xy) < 2:
@@ -195,7 +195,7 @@ class RRTStar:
                 "or widen the scene bounds"
             )
         nodes = np.column_stack([xy, np.full(len(xy), z)])
-        return Tree(nodes, parent, cost, centroid.copy(), p.goal_radius, rewires)
+        return Tree(nodes, parent, cost, centroid.copy(), r1, rewires)
 
     def flight_z(self, centroid_z: float, z_min: float, z_max: float) -> float:
         """The planning plane: the centroid's altitude clamped to planner.altitude (heights above
@@ -227,17 +227,26 @@ class RRTStar:
             )
         return frac * float(extent[0] * extent[1])
 
-    def _choose_root(self, obstacles: PlanarObstacles, lo: np.ndarray, hi: np.ndarray, c_xy: np.ndarray) -> np.ndarray:
-        """The goal point: a clear point on the r1 circle facing the most open part of the scene."""
+    def _choose_root(self, obstacles: PlanarObstacles, lo: np.ndarray, hi: np.ndarray,
+                     c_xy: np.ndarray) -> tuple[np.ndarray, float]:
+        """The goal point and its distance r from the centroid: a clear point on the r1 circle facing the most open
+        part of the scene. When the object itself covers that circle (a fountain 1.5 m in radius, a box: the
+        centroid lies inside the object) the circle widens in goal_clearance steps until a clear point is on it,
+        so the goal region starts at the object's surface; objects that leave the r1 circle clear are unaffected."""
         p = self.params
         k = p.goal_candidates
         theta = 2.0 * np.pi * np.arange(k) / k
         u = np.column_stack([np.cos(theta), np.sin(theta)])  # outward directions
-        cand = c_xy + p.goal_radius * u
         need = max(p.goal_clearance, p.rho)
-        inside = np.all((cand >= lo) & (cand <= hi), axis=1)
-        clear = obstacles.clearance(cand)
-        valid = inside & (clear >= need)
+        r1, r_max = p.goal_radius, float(np.linalg.norm(hi - lo))
+        while True:
+            cand = c_xy + r1 * u
+            inside = np.all((cand >= lo) & (cand <= hi), axis=1)
+            clear = obstacles.clearance(cand)
+            valid = inside & (clear >= need)
+            if valid.any() or r1 + need > r_max or not inside.any():
+                break
+            r1 += need
         if not valid.any():
             raise PlanningError(
                 f"planner: no goal point on the r1={p.goal_radius} m circle around centroid "
@@ -254,7 +263,7 @@ class RRTStar:
         w = max(1, k // 24)  # +-15 degrees: prefer the middle of an open arc
         smooth = np.mean([np.roll(run, j) for j in range(-w, w + 1)], axis=0)
         score = np.where(valid, smooth + 1e-3 * np.minimum(clear, p.goal_lookahead), -np.inf)
-        return cand[int(np.argmax(score))]
+        return cand[int(np.argmax(score))], r1
 
     def _grow(
         self,
