@@ -231,25 +231,26 @@ class RRTStar:
                      c_xy: np.ndarray) -> tuple[np.ndarray, float]:
         """The goal point and its distance r from the centroid: a clear point on the r1 circle facing the most open
         part of the scene. When the object itself covers that circle (a fountain 1.5 m in radius, a box: the
-        centroid lies inside the object) the circle widens in goal_clearance steps until a clear point is on it,
-        so the goal region starts at the object's surface; objects that leave the r1 circle clear are unaffected."""
+        centroid lies inside the object) the circle widens in max(goal_clearance, rho) steps, up to 2 r1, until a
+        clear point is on it, so the goal region starts at the object's surface; objects that leave the r1 circle
+        clear are unaffected, and a centroid boxed in by clutter beyond 2 r1 still raises."""
         p = self.params
         k = p.goal_candidates
         theta = 2.0 * np.pi * np.arange(k) / k
         u = np.column_stack([np.cos(theta), np.sin(theta)])  # outward directions
         need = max(p.goal_clearance, p.rho)
-        r1, r_max = p.goal_radius, float(np.linalg.norm(hi - lo))
+        r1, r_max = p.goal_radius, 2.0 * p.goal_radius
         while True:
             cand = c_xy + r1 * u
             inside = np.all((cand >= lo) & (cand <= hi), axis=1)
             clear = obstacles.clearance(cand)
             valid = inside & (clear >= need)
-            if valid.any() or r1 + need > r_max or not inside.any():
+            if valid.any() or r1 + need > r_max + 1e-9 or not inside.any():
                 break
             r1 += need
         if not valid.any():
             raise PlanningError(
-                f"planner: no goal point on the r1={p.goal_radius} m circle around centroid "
+                f"planner: no goal point on the r1={p.goal_radius} m circle (widened up to {r1:.2f} m) around centroid "
                 f"{np.round(c_xy, 2).tolist()} is inside the bounds and >= {need} m clear of obstacles (the object "
                 "is enclosed); change planner.goal_radius (r1), planner.goal_clearance (r2) / rho, or the scene bounds"
             )
