@@ -110,11 +110,12 @@ def _split_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
 
 
 EVALUATE_SPLIT = Stage(
-    "evaluate_split", "evaluate split", "2", "evaluation",
+    "evaluate_split", "evaluate split", "3", "evaluation",
     "eval (without splits), the split, its scenes' specs, baseline, semantics, drone, camera, render, sim, perception, "
     "randomization, runtime; with the expert rung also expert, tree_expert, trajectory; with policy_state its policy",
     {"onnx": "onnx", "onnx_state": "onnx_state", "tree:*": "tree"}, _split_body, _split_slice)
 # evaluate_split 2: the controller ladder (eval.controllers), the expert over each target's tree
+# evaluate_split 3: starts see the object as an object (its nearest surface, find_viewpoint's object_points)
 
 
 def tree_role(i: int) -> str:
