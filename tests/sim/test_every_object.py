@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from singer_core.dynamics import DroneParams
+from singer_core.errors import SingerError
 from singer_core.evaluation import EvalParams, EvalTask, FlightSetup, sample_starts
 from singer_core.perception.params import PerceptionParams
 from singer_core.planning import RRTStar, RRTStarParams
@@ -126,3 +127,17 @@ def test_every_object_locates_gets_a_viewpoint_a_tree_and_starts(scene, semantic
         except Exception as e:  # noqa: BLE001 - every label is tried, the failures are reported together
             failures.append(f"{scene.name} / {label}: {step}: {type(e).__name__}: {str(e)[:160]}")
     assert not failures, f"{len(failures)} of {len(labels)} labels fail:\n" + "\n".join(failures)
+
+
+def test_a_centroid_inside_its_object_needs_the_object_points():
+    """The written container's centroid lies inside it: a sight line to the centroid is always blocked by the
+    container itself, while one to its surface, with its own Gaussians no obstacle, is clear."""
+    scene = written_scene()
+    solid = scene.opaque_points(SETUP.sim.collision_min_opacity)
+    points = scene.means[scene.object_ids == 1].astype(np.float64)
+    centroid = points.mean(axis=0)
+    args = (solid, scene.bounds_min, scene.bounds_max, centroid, 0.4, RENDER_DISTANCE)
+    with pytest.raises(SingerError, match="no free viewpoint"):
+        find_viewpoint(*args, np.random.default_rng(0), tries=300)
+    x = find_viewpoint(*args, np.random.default_rng(0), tries=300, object_points=points)
+    assert distances_ok(x, centroid, points, RENDER_DISTANCE, 0.4) and object_in_view(x, points)
