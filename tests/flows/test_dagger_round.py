@@ -4,8 +4,10 @@ from the behaviour-cloned checkpoint."""
 
 from __future__ import annotations
 
+import os
 import shutil
 
+import mlflow
 import numpy as np
 import pytest
 import torch
@@ -24,9 +26,17 @@ def round1(smoke_pipeline, tmp_path_factory):
     cfg = load_config(["experiment=smoke", f"paths.artifacts={art}", "dagger.rounds=1", "dagger.starts=2",
                        "dagger.held_out=1", "dagger.batch_size=2", "dagger.beta=[1.0]", "dagger.epochs_command=1"])
     plan = make_plan(cfg)
-    ctx = StageContext(str(art), threads=1, resolved={"paths": {"artifacts": str(art)}})
+    # its own MLflow store: the session's smoke store counts its pipelines' stage runs (test_pipeline_flow)
+    ctx = StageContext(str(art), threads=1, resolved={"paths": {"artifacts": str(art)},
+                                                      "tracking": {"uri": f"sqlite:///{art / 'mlflow.db'}"}})
     torch.set_num_threads(1)
-    records = {(n.name, n.key): run_stage(n, ctx) for n in plan.dagger_nodes()}
+    saved = os.environ.get("MLFLOW_TRACKING_URI")  # the session's smoke store: later tests count its runs
+    try:
+        records = {(n.name, n.key): run_stage(n, ctx) for n in plan.dagger_nodes()}
+    finally:
+        if saved is not None:
+            os.environ["MLFLOW_TRACKING_URI"] = saved
+            mlflow.set_tracking_uri(saved)
     return cfg, plan, ctx, records
 
 

@@ -28,8 +28,11 @@ def test_training_change_reruns_only_training_export_and_evaluation(pipeline):
     assert not any(d["cached"] for d in changed["learn"].values()) and not changed["evaluate"]["cached"]
     assert changed["learn"]["train_command"]["key"] != first["learn"]["train_command"]["key"]
 
+    import os
+
     import mlflow
 
+    mlflow.set_tracking_uri(os.environ["MLFLOW_TRACKING_URI"])  # the smoke store (conftest), whatever ran in between
     runs = mlflow.search_runs(experiment_names=["singer"])
     stage_runs = runs[runs["tags.stage"].isin(["train_history", "train_command", "evaluate"])]
     assert len(stage_runs) == 6  # 2 x (train_history, train_command, evaluate), beside their pipelines' parent runs

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from singer_core.errors import ConfigError
-from singer_core.semantics import SemanticsParams, TextEncoder, locate, make_encoder
+from singer_core.semantics import SemanticsParams, TextEncoder, locate, make_encoder, resolve_lexicon
 from singer_core.semantics.clip import CLIPTextEncoder
 from tests.perception.test_clipseg import write_checkpoint
 from tests.semantics.test_field import box, make_scene
@@ -79,4 +79,4 @@ def test_clip_config_follows_the_clipseg_weights():
     assert load_config(["semantics=clip"]).semantics.model_dir == "models/clipseg-rd64-refined"
     cfg = load_config(["semantics=clip", "perception=clipseg", "perception.clipseg.weights=/data/clipseg"])
     assert cfg.semantics.encoder == "clip" and cfg.semantics.model_dir == "/data/clipseg"
-    assert load_config([]).semantics == SemanticsParams()
+    assert load_config([]).semantics == resolve_lexicon(SemanticsParams())  # lexicon auto, resolved as composed
