@@ -66,13 +66,41 @@ def start_servers(artifacts: str | os.PathLike, host: str, prefect_port: int, ml
     return info
 
 
-def stop(info: dict) -> None:
-    """SIGTERM both servers' process groups (each server has helper processes)."""
-    for pid in info["pids"].values():
+def _group_alive(pgid: int) -> bool:
+    """Whether any process of group `pgid` is still there; the leader, our child, is reaped when it has ended."""
+    try:
+        os.waitpid(pgid, os.WNOHANG)
+    except ChildProcessError:
+        pass  # not our child (another process started it) or already reaped
+    try:
+        os.killpg(pgid, 0)
+    except (ProcessLookupError, PermissionError):
+        return False
+    return True
+
+
+def stop(info: dict, grace_s: float = 20.0) -> None:
+    """End both servers' process groups (each server has helper processes): SIGTERM, then SIGKILL whatever is still
+    there `grace_s` later. A graceful shutdown can hang (uvicorn waits for open connections, Prefect for its
+    services), and a server left behind keeps its port and the database open."""
+    pgids = list(info["pids"].values())
+    for pgid in pgids:
         try:
-            os.killpg(pid, signal.SIGTERM)
+            os.killpg(pgid, signal.SIGTERM)
         except (ProcessLookupError, PermissionError):
             pass
+    deadline = time.monotonic() + grace_s
+    while time.monotonic() < deadline and any(_group_alive(g) for g in pgids):
+        time.sleep(0.2)
+    for pgid in pgids:
+        if _group_alive(pgid):
+            try:
+                os.killpg(pgid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+    deadline = time.monotonic() + 5.0  # SIGKILL is not instant: reap the leaders once they are gone
+    while time.monotonic() < deadline and any(_group_alive(g) for g in pgids):
+        time.sleep(0.1)
 
 
 def serve_forever(artifacts: str | os.PathLike, info: dict) -> None:

@@ -96,3 +96,27 @@ def test_singer_killed_with_sigkill_leaves_no_prefect_server(tmp_path):
         for pid in processes_with(marker):  # do not leak a server past a failed assertion
             os.kill(pid, signal.SIGKILL)
         log.close()
+
+
+def test_stopping_the_ui_servers_kills_a_group_that_ignores_sigterm():
+    """`singer ui`'s stop: a server whose graceful shutdown hangs (here: a leader and a helper that ignore SIGTERM) is
+    SIGKILLed after the grace period, helper included, and the leader is reaped."""
+    from flows.servers import stop
+
+    ignore = "import signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); time.sleep(120)"
+    leader = subprocess.Popen([sys.executable, "-c", f"import subprocess, sys; subprocess.Popen([sys.executable, '-c', "
+                               f"{ignore!r}]); {ignore}"], start_new_session=True)
+    time.sleep(1.0)  # both have set their handlers
+    members = [int(d.name) for d in Path("/proc").iterdir() if d.name.isdigit() and _pgid(int(d.name)) == leader.pid]
+    assert len(members) == 2, members
+    t0 = time.monotonic()
+    stop({"pids": {"server": leader.pid}}, grace_s=1.0)
+    assert 1.0 <= time.monotonic() - t0 < 10
+    assert all(_pgid(p) != leader.pid or _state(p) == "Z" for p in members)  # leader and helper gone
+
+
+def _pgid(pid: int) -> int | None:
+    try:
+        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(") ", 1)[1].split()[2])
+    except (OSError, IndexError, ValueError):
+        return None

@@ -103,18 +103,13 @@ def singer_ui(art: Path, env: dict[str, str], out: Path) -> Iterator[tuple[int, 
         assert f"http://127.0.0.1:{pp}" in text and f"http://127.0.0.1:{mp}" in text
         yield pp, mp
     finally:
-        for pid in pids.values():  # stop both servers by their process ids (each leads its process group)
-            try:
-                os.killpg(pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-        ui.terminate()
-        ui.wait(60)
+        ui.terminate()  # what a user's Ctrl-C or `kill` does: `singer ui` stops both servers itself
+        ui.wait(90)
         log.close()
-    deadline = time.time() + 60
-    while time.time() < deadline and any(alive(p) for p in pids.values()):
-        time.sleep(0.5)
-    assert not any(alive(p) for p in pids.values()), pids
+    left = [p for p in pids.values() if alive(p)]
+    for pid in left:  # clean up after a failure only
+        os.killpg(pid, signal.SIGKILL)
+    assert not left, f"servers still running after `singer ui` ended: {pids}"
     assert not (art / "servers.json").exists()  # `singer ui` forgot the servers it started
 
 
