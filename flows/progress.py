@@ -15,9 +15,8 @@ from collections.abc import Callable
 
 # What each stage's summary counts, for a throughput figure in the log lines.
 _COUNTS = {"rollouts": "kept", "shard": "samples", "dataset": "samples",
-           "train_history": "train_samples", "train_command": "train_samples", "evaluate_split": "trials"}
-_UNITS = {"rollouts": "rollouts", "train_history": "samples/epoch",
-          "train_command": "samples/epoch", "evaluate_split": "trials"}
+           "evaluate_split": "trials", "dagger_fly": "labels"}
+_UNITS = {"rollouts": "rollouts", "evaluate_split": "trials", "dagger_fly": "labels"}
 
 
 class StageProgress:
@@ -58,9 +57,12 @@ class StageProgress:
         if not cached and record is not None:
             dt = float(record.get("elapsed_s") or 0.0)
             what = f"computed in {dt:.1f} s"
-            n = (record.get("summary") or {}).get(_COUNTS.get(stage, ""), 0)
-            if n and dt > 0:
-                rate = n / dt
+            summary = record.get("summary") or {}
+            n = summary.get(_COUNTS.get(stage, ""), 0)
+            trained = summary.get("samples_per_s")  # training measures its own (optimiser steps, every epoch)
+            rate = (sum(trained.values()) if isinstance(trained, dict) else float(trained or 0.0)) or (
+                n / dt if n and dt > 0 else 0.0)
+            if rate:
                 what += f", {rate:,.0f}" if rate >= 100 else f", {rate:.2g}"
                 what += f" {_UNITS.get(stage, 'samples')}/s"
         # Not print(): the flows' log_prints would route it to Prefect's logger, which the terminal filters to warnings.
