@@ -210,7 +210,7 @@ def status(
         typer.echo(json.dumps(rows, indent=2))
         return
     for r in rows:
-        typer.echo(f"{r['state']:<6} {r['stage']:<15} {r['label']:<40} {r['key']}  {r['why']}")
+        typer.echo(f"{r['state']:<6} {r['stage']:<19} {r['label']:<40} {r['key']}  {r['why']}")
     stale = sum(r["state"] == "stale" for r in rows)
     typer.echo(f"{stale} of {len(rows)} stages would run")
 

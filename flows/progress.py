@@ -66,7 +66,7 @@ class StageProgress:
                 what += f", {rate:,.0f}" if rate >= 100 else f", {rate:.2g}"
                 what += f" {_UNITS.get(stage, 'samples')}/s"
         # Not print(): the flows' log_prints would route it to Prefect's logger, which the terminal filters to warnings.
-        sys.stdout.write(f"[{t:7.1f} s] {stage:<15} {label:<40} {what}\n")
+        sys.stdout.write(f"[{t:7.1f} s] {stage:<19} {label:<40} {what}\n")
         sys.stdout.flush()
 
     def run_inline(self, stage: str, label: str, cached: bool, fn: Callable[[], dict]) -> dict:
