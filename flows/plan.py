@@ -91,9 +91,10 @@ class Plan:
             for tp in self.targets:
                 fan = f"{tp.scene_name}|{tp.query}"
                 label = f"{tp.scene_name} / {tp.query} / DAgger round {k}"
-                f = DG.dagger_fly_node(k, onnx, tp.scene, tp.centroid, tp.tree, d, cfg.eval, cfg.drone, cfg.camera,
-                                       cfg.render, cfg.sim, cfg.perception, cfg.randomization, cfg.runtime, cfg.expert,
-                                       cfg.tree_expert, cfg.trajectory, cfg.dataset.steps, cfg.seed, fan, label)
+                f = DG.dagger_fly_node(k, onnx, tp.scene, tp.centroid, tp.tree, d, cfg.eval, cfg.semantics, cfg.drone,
+                                       cfg.camera, cfg.render, cfg.sim, cfg.perception, cfg.randomization, cfg.runtime,
+                                       cfg.expert, cfg.tree_expert, cfg.trajectory, cfg.dataset.steps, cfg.seed, fan,
+                                       label)
                 fly.append(f)
                 new.append(P.shard_node(tp.scene, tp.centroid, f, perceive_in, cfg.dataset, tp.scene_name, tp.query,
                                         low, high, source=k, label=label))

@@ -18,12 +18,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from tasks.planning import seed_sequence
-from tasks.scene import centroid_query, load_centroid, load_scene
+from tasks.scene import centroid_query, load_centroid, load_scene, text_encoder
 from tasks.stage import Node, Stage, StageContext, drop, node
 
 if TYPE_CHECKING:  # the signatures' types only
     from singer_core.control.params import MPCParams, TreeExpertParams
     from singer_core.dynamics.params import DroneParams
+    from singer_core.evaluation import EvalTask
     from singer_core.evaluation.dagger_params import DaggerParams
     from singer_core.evaluation.params import EvalParams
     from singer_core.perception.params import PerceptionParams
@@ -31,6 +32,8 @@ if TYPE_CHECKING:  # the signatures' types only
     from singer_core.policy.params import RuntimeParams
     from singer_core.render.camera import CameraParams
     from singer_core.render.params import RenderParams
+    from singer_core.scene.gaussian_scene import GaussianScene
+    from singer_core.semantics.params import SemanticsParams
     from singer_core.sim.params import RandomizationParams, SimParams
 
 ROUND_IDS = 1_000_000  # round k's flights get branch / rollout ids k * ROUND_IDS + trial: clear of the expert's
@@ -52,11 +55,21 @@ def _fly_slice(inputs: dict) -> dict:
     return out
 
 
+def dagger_task(scene: GaussianScene, query: str, centroid: np.ndarray, scores: np.ndarray,
+                semantics: SemanticsParams) -> EvalTask:
+    """The target as the round flies it: the centroid stage's goal and scores, and the object's own Gaussians located
+    again as evaluation does (the centroid stage keeps only their centroid), so starts aim at its nearest surface and
+    a large object whose centroid it encloses (a fountain) gets starts too."""
+    from singer_core.evaluation import EvalTask, prepare_task
+
+    points = prepare_task(scene, query, text_encoder(semantics), semantics).points
+    return EvalTask(scene, query, centroid, scores, points)
+
+
 def _fly_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
     """Fly, relabel, write rollouts.npz (the rollout stage's layout: `tasks.rollouts.load_rollouts`)."""
     from singer_core.control import ExpertMap, MPCExpert, TreeExpert
     from singer_core.evaluation import (
-        EvalTask,
         ExpertController,
         FlightSetup,
         MixedController,
@@ -79,7 +92,7 @@ def _fly_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
     centroid, scores = load_centroid(ctx.input(n, "centroid"))
     query = centroid_query(ctx.input(n, "centroid"))
     tree = Tree.load(ctx.input(n, "tree") / "tree.npz")
-    task = EvalTask(sc, query, centroid, scores)
+    task = dagger_task(sc, query, centroid, scores, inp["semantics"])
     setup = FlightSetup(inp["drone"], inp["camera"], inp["render"], inp["sim"], inp["perception"],
                         inp["randomization"], ctx.device)
     params = dataclasses.replace(inp["eval"], batch_size=d.batch_size, video_trials=0)
@@ -149,21 +162,25 @@ def _log_round(ctx: StageContext, n: Node, summary: dict) -> str:
 
 
 DAGGER_FLY = Stage(
-    "dagger_fly", "DAgger flights + relabel", "1", "dagger",
-    "dagger (the round's β, starts, held_out, batch_size), the round, eval's start protocol, drone, camera, render, "
+    "dagger_fly", "DAgger flights + relabel", "2", "dagger",
+    "dagger (the round's β, starts, held_out, batch_size), the round, eval's start protocol, semantics, drone, camera, "
+    "render, "
     "sim, perception, randomization, runtime, expert (what is solved), tree_expert, trajectory, dataset.steps, seed, "
     "fan-out",
     {"onnx": "onnx", "scene": "scene", "centroid": "centroid", "tree": "tree"}, _fly_body, _fly_slice)
+# dagger_fly 2: starts see the object as an object (its Gaussians located again, as evaluate_split 3 does)
 
 
 def dagger_fly_node(k: int, onnx: Node, scene: Node, centroid: Node, tree: Node, dagger: DaggerParams,
-                    eval_params: EvalParams, drone: DroneParams, camera: CameraParams, render: RenderParams,
+                    eval_params: EvalParams, semantics: SemanticsParams, drone: DroneParams, camera: CameraParams,
+                    render: RenderParams,
                     sim: SimParams, perception: PerceptionParams, randomization: RandomizationParams,
                     runtime: RuntimeParams, expert: MPCParams, tree_expert: TreeExpertParams,
                     trajectory: TrajectoryParams, window_steps: int, seed: int, fanout: str, label: str = "") -> Node:
     """Round k (from 1) in one training target: onnx is the policy it flies (round k-1's export; the behaviour-cloned
     one for k = 1); scene, centroid, tree are the target's generation nodes."""
-    inputs = {"round": k, "dagger": dagger, "eval": eval_params, "drone": drone, "camera": camera, "render": render,
+    inputs = {"round": k, "dagger": dagger, "eval": eval_params, "semantics": semantics, "drone": drone,
+              "camera": camera, "render": render,
               "sim": sim, "perception": perception, "randomization": randomization, "runtime": runtime,
               "expert": expert, "tree_expert": tree_expert, "trajectory": trajectory, "window_steps": window_steps,
               "seed": seed, "fanout": fanout}
