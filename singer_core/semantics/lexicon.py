@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
@@ -91,6 +92,7 @@ class Lexicon:
                 if len(parts) >= 2:
                     self._exc.setdefault(parts[0], parts[1])
         self._data = open(self.folder / "data.noun", "rb")  # noqa: SIM115 (kept open: synsets are read by offset)
+        self._read_lock = threading.Lock()  # one shared instance (`load_lexicon`); stages locate from many threads
         self._synsets: dict[int, Synset] = {}
         self._physical: dict[int, bool] = {}
 
@@ -105,8 +107,9 @@ class Lexicon:
         s = self._synsets.get(offset)
         if s is not None:
             return s
-        self._data.seek(offset)
-        line = self._data.readline().decode("utf-8", errors="replace")
+        with self._read_lock:  # seek + readline on the shared handle: two threads interleaved read garbage
+            self._data.seek(offset)
+            line = self._data.readline().decode("utf-8", errors="replace")
         head, _, gloss = line.partition(" | ")
         p = head.split()
         n_words = int(p[3], 16)
@@ -126,13 +129,18 @@ class Lexicon:
         self._synsets[offset] = s
         return s
 
-    def is_physical(self, offset: int) -> bool:
+    def is_physical(self, offset: int, _visiting: set[int] | None = None) -> bool:
         """Whether the synset is a physical object (some hypernym path reaches object.n.01): a place, a
         process or a person's name is never a flight target."""
-        if offset in self._physical:
-            return self._physical[offset]
-        self._physical[offset] = False  # cycle guard (WordNet's noun hierarchy has none)
-        ok = offset == PHYSICAL_OBJECT or any(self.is_physical(h) for h in self.synset(offset).hypernyms)
+        ok = self._physical.get(offset)
+        if ok is not None:
+            return ok
+        visiting = set() if _visiting is None else _visiting
+        if offset in visiting:
+            return False  # cycle guard, per call: a shared placeholder would answer other threads wrongly
+        visiting.add(offset)
+        ok = offset == PHYSICAL_OBJECT or any(self.is_physical(h, visiting) for h in self.synset(offset).hypernyms)
+        visiting.discard(offset)
         self._physical[offset] = ok
         return ok
 

@@ -200,3 +200,23 @@ def test_an_objects_own_colour_names_it_where_its_label_does_not(enc):
         resolve(office, "the blue office chair", enc, dataclasses.replace(params, colour_share=1.1))
     with pytest.raises(QueryError, match="is ambiguous.*potted plant.*tall plant|is ambiguous.*tall plant.*potted plant"):
         resolve(office, "the green plant", enc, params)  # both plants are green: no guess
+
+
+def test_one_lexicon_answers_many_threads_as_it_answers_one(wordnet):
+    """Stages locate queries from several threads on the one shared `load_lexicon` instance (the standard preset's
+    DAgger rounds crashed on garbage read from data.noun when two threads' seek/readline interleaved)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    folder = wordnet.folder
+    offsets = sorted({o for senses in list(Lexicon(folder)._index.values())[::20] for o in senses})
+    assert len(offsets) > 3_000
+    sequential = Lexicon(folder)
+    want = [(sequential.synset(o), sequential.is_physical(o)) for o in offsets]
+    shared = Lexicon(folder)
+    rng = np.random.default_rng(0)
+    orders = [rng.permutation(len(offsets)) for _ in range(8)]
+    with ThreadPoolExecutor(8) as pool:
+        got = list(pool.map(lambda order: {i: (shared.synset(offsets[i]), shared.is_physical(offsets[i]))
+                                           for i in order}, orders))
+    for answers in got:
+        assert [answers[i] for i in range(len(offsets))] == want
