@@ -59,9 +59,8 @@ class StageProgress:
             what = f"computed in {dt:.1f} s"
             summary = record.get("summary") or {}
             n = summary.get(_COUNTS.get(stage, ""), 0)
-            trained = summary.get("samples_per_s")  # training measures its own (optimiser steps, every epoch)
-            rate = (sum(trained.values()) if isinstance(trained, dict) else float(trained or 0.0)) or (
-                n / dt if n and dt > 0 else 0.0)
+            trained = summary.get("samples_per_s")  # training measures its own: {stage: samples/s of optimiser steps}
+            rate = sum(trained.values()) if isinstance(trained, dict) else (n / dt if n and dt > 0 else 0.0)
             if rate:
                 what += f", {rate:,.0f}" if rate >= 100 else f", {rate:.2g}"
                 what += f" {_UNITS.get(stage, 'samples')}/s"

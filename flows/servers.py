@@ -89,16 +89,18 @@ def stop(info: dict, grace_s: float = 20.0) -> None:
             os.killpg(pgid, signal.SIGTERM)
         except (ProcessLookupError, PermissionError):
             pass
-    deadline = time.monotonic() + grace_s
-    while time.monotonic() < deadline and any(_group_alive(g) for g in pgids):
-        time.sleep(0.2)
+    _wait_gone(pgids, grace_s)
     for pgid in pgids:
         if _group_alive(pgid):
             try:
                 os.killpg(pgid, signal.SIGKILL)
             except (ProcessLookupError, PermissionError):
                 pass
-    deadline = time.monotonic() + 5.0  # SIGKILL is not instant: reap the leaders once they are gone
+    _wait_gone(pgids, 5.0)  # SIGKILL is not instant: reap the leaders once they are gone
+
+
+def _wait_gone(pgids: list[int], timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline and any(_group_alive(g) for g in pgids):
         time.sleep(0.1)
 

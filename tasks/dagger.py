@@ -60,10 +60,12 @@ def dagger_task(scene: GaussianScene, query: str, centroid: np.ndarray, scores: 
     """The target as the round flies it: the centroid stage's goal and scores, and the object's own Gaussians located
     again as evaluation does (the centroid stage keeps only their centroid), so starts aim at its nearest surface and
     a large object whose centroid it encloses (a fountain) gets starts too."""
-    from singer_core.evaluation import EvalTask, prepare_task
+    from singer_core.evaluation import EvalTask
+    from singer_core.semantics import label_embeddings, locate
 
-    points = prepare_task(scene, query, text_encoder(semantics), semantics).points
-    return EvalTask(scene, query, centroid, scores, points)
+    enc = text_encoder(semantics)
+    loc = locate(scene, query, enc, semantics, label_emb=label_embeddings(scene, enc))
+    return EvalTask(scene, query, centroid, scores, loc.points)
 
 
 def _fly_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
@@ -164,24 +166,21 @@ def _log_round(ctx: StageContext, n: Node, summary: dict) -> str:
 DAGGER_FLY = Stage(
     "dagger_fly", "DAgger flights + relabel", "2", "dagger",
     "dagger (the round's β, starts, held_out, batch_size), the round, eval's start protocol, semantics, drone, camera, "
-    "render, "
-    "sim, perception, randomization, runtime, expert (what is solved), tree_expert, trajectory, dataset.steps, seed, "
-    "fan-out",
+    "render, sim, perception, randomization, runtime, expert (what is solved), tree_expert, trajectory, dataset.steps, "
+    "seed, fan-out",
     {"onnx": "onnx", "scene": "scene", "centroid": "centroid", "tree": "tree"}, _fly_body, _fly_slice)
 # dagger_fly 2: starts see the object as an object (its Gaussians located again, as evaluate_split 3 does)
 
 
 def dagger_fly_node(k: int, onnx: Node, scene: Node, centroid: Node, tree: Node, dagger: DaggerParams,
                     eval_params: EvalParams, semantics: SemanticsParams, drone: DroneParams, camera: CameraParams,
-                    render: RenderParams,
-                    sim: SimParams, perception: PerceptionParams, randomization: RandomizationParams,
-                    runtime: RuntimeParams, expert: MPCParams, tree_expert: TreeExpertParams,
+                    render: RenderParams, sim: SimParams, perception: PerceptionParams,
+                    randomization: RandomizationParams, runtime: RuntimeParams, expert: MPCParams, tree_expert: TreeExpertParams,
                     trajectory: TrajectoryParams, window_steps: int, seed: int, fanout: str, label: str = "") -> Node:
     """Round k (from 1) in one training target: onnx is the policy it flies (round k-1's export; the behaviour-cloned
     one for k = 1); scene, centroid, tree are the target's generation nodes."""
     inputs = {"round": k, "dagger": dagger, "eval": eval_params, "semantics": semantics, "drone": drone,
-              "camera": camera, "render": render,
-              "sim": sim, "perception": perception, "randomization": randomization, "runtime": runtime,
-              "expert": expert, "tree_expert": tree_expert, "trajectory": trajectory, "window_steps": window_steps,
-              "seed": seed, "fanout": fanout}
+              "camera": camera, "render": render, "sim": sim, "perception": perception, "randomization": randomization,
+              "runtime": runtime, "expert": expert, "tree_expert": tree_expert, "trajectory": trajectory,
+              "window_steps": window_steps, "seed": seed, "fanout": fanout}
     return node(DAGGER_FLY, inputs, label, onnx=onnx, scene=scene, centroid=centroid, tree=tree)

@@ -106,8 +106,6 @@ class MPCParams:
         return int(round(n))
 
 
-
-
 @dataclass(frozen=True)
 class TreeExpertParams:
     """How the expert finds its way along the tree (config conf/expert/tree_expert.yaml).
@@ -149,8 +147,6 @@ class TreeExpertParams:
             v = getattr(self, key)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"tree_expert.{key} must be a finite number > 0, got {v}")
-
-
 
 
 @dataclass(frozen=True)
