@@ -10,7 +10,7 @@
 # Steps, each bounded by what is left of a 570 s budget (SUITE_BUDGET): install the wheels; system facts; gsplat's CUDA
 # build (TORCH_CUDA_ARCH_LIST=9.0, MAX_JOBS=16; the .so comes back in $OUT for reuse: a later call carrying it as
 # .device/gsplat_cuda.so skips the build); gpu_suite render; bench_clipseg (rd64-refined, batches 1/8/32/64); gpu_suite
-# perceive (CLIPSeg); the gsplat parity tests; gpu_suite train. JSON per step and the whole log land in $OUT.
+# perceive (CLIPSeg); the gsplat parity tests. gpu_suite train runs first (no build needed). JSON per step and the whole log land in $OUT.
 set -u
 OUT=${OUT:-/tmp/suite_out}
 mkdir -p "$OUT"
@@ -72,6 +72,9 @@ import onnxruntime as ort
 print("onnxruntime providers", ort.get_available_providers())
 EOF
 
+# training first: it needs no gsplat build, and it is the figure issue 15 still lacks
+step train 90 python3 -m benchmarks.gpu_suite train --out "$OUT/train.json" $EXTRA
+
 step gsplat_build 200 python3 -c "
 import time, torch; t = time.time()
 from gsplat.cuda._backend import _C
@@ -84,6 +87,5 @@ step render 200 python3 -m benchmarks.gpu_suite render --repeats 3 --out "$OUT/r
 step clipseg 170 python3 benchmarks/bench_clipseg.py --onnx-cpu-iters 1 --out "$OUT/clipseg.json" $CLIPSEG_EXTRA
 step perceive 90 python3 -m benchmarks.gpu_suite perceive --rollouts 32 --repeats 3 --out "$OUT/perceive.json" $EXTRA
 step gsplat_tests 60 python3 -m pytest -q -p no:cacheprovider tests/render/test_gsplat_backend.py
-step train 90 python3 -m benchmarks.gpu_suite train --out "$OUT/train.json" $EXTRA
 echo "=== done in $(( $(date +%s) - START ))s"
 ls -la "$OUT"
