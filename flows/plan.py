@@ -71,7 +71,7 @@ class Plan:
     def learning(self) -> list[Node]:
         """[history encoder, command policy, ONNX export]."""
         history = TR.train_history_node(self.dataset, self.cfg.train)
-        command = TR.train_command_node(self.dataset, history, self.cfg.train)
+        command = TR.train_command_node(self.dataset, history, self.cfg.train, self.centroids)
         return [history, command, TR.onnx_node(command)]
 
     @functools.cached_property
@@ -101,7 +101,8 @@ class Plan:
             shards = [*shards, *new]
             ds = D.dataset_node(shards, cfg.dataset)
             dataset = Node(ds.stage, ds.inputs, ds.upstream, f"dataset (DAgger round {k})")  # the label is not in the key
-            learning = TR.dagger_learning_nodes(k, dataset, command, cfg.train, d.epochs_history, d.epochs_command)
+            learning = TR.dagger_learning_nodes(k, dataset, command, cfg.train, d.epochs_history, d.epochs_command,
+                                                self.centroids)
             rounds.append(DaggerRound(k, fly, new, dataset, learning))
             command, onnx = learning[1], learning[2]
         return rounds
@@ -126,8 +127,12 @@ class Plan:
         on the true body-frame goal, trained beside the vision one from the same history encoder and dataset."""
         if "policy_state" not in self.cfg.eval.controllers:
             return []
-        return TR.state_chain_nodes(self.dataset, self.learning[0], [(t.scene_name, t.query, t.centroid)
-                                                                     for t in self.targets], self.cfg.train)
+        return TR.state_chain_nodes(self.dataset, self.learning[0], self.centroids, self.cfg.train)
+
+    @property
+    def centroids(self) -> list[tuple[str, str, Node]]:
+        """(scene name, query, centroid node) of every training target, in plan order."""
+        return [(t.scene_name, t.query, t.centroid) for t in self.targets]
 
     @functools.cached_property
     def evaluation(self) -> list[Node]:

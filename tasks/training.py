@@ -15,7 +15,7 @@ from singer_core.data import DatasetError, VerifyReport, verify_dataset
 from singer_core.policy.params import TrainParams
 from tasks.faults import fault_point
 from tasks.scene import load_centroid
-from tasks.stage import Node, Stage, StageContext, node
+from tasks.stage import Node, Stage, StageContext, drop, node
 from tasks.tracking import log_dataset, mlflow_run
 
 
@@ -55,7 +55,8 @@ def _train_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
             best = result.best_val_loss["history"]
         else:
             result = fit(ds_path, train, tmp, ctx.device, on_epoch=on_epoch, stages=("command",),
-                         history_checkpoint=ctx.input(n, "history") / "history.pt")
+                         history_checkpoint=ctx.input(n, "history") / "history.pt",
+                         probe_goals=_goals(ctx, n) if "targets" in n.inputs else None)
             best = result.best_val_loss["command"]
         mlflow.log_metrics({"best_val_loss": best, "train_samples": result.num_train_samples,
                             "val_samples": result.num_val_samples})
@@ -66,30 +67,64 @@ def _train_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
                 "train_samples": result.num_train_samples, "val_samples": result.num_val_samples}
 
 
+def _goals(ctx: StageContext, n: Node) -> dict[tuple[str, str], list[float]]:
+    """Each training target's located centroid, by (scene name, query) as the dataset's manifest names them."""
+    return {(scene, query): load_centroid(ctx.input(n, centroid_role(i)))[0].tolist()
+            for i, (scene, query) in enumerate(n.inputs["targets"])}
+
+
+def _without_probe(inputs: dict) -> dict:
+    """A stage's key slice without train.aux_goal_weight: stages it does not change keep their keys."""
+    return {**inputs, "train": drop(inputs["train"], "aux_goal_weight")}
+
+
+def _command_slice(inputs: dict) -> dict:
+    """The command stage's key: train.aux_goal_weight only when the probe runs (0 keeps the keys it had before)."""
+    return inputs if inputs["train"].aux_goal_weight > 0 else _without_probe(inputs)
+
+
 TRAIN_HISTORY = Stage("train_history", "train history encoder", "1", "training", "train",
-                      {"dataset": "dataset", "init": "train_command"}, _train_body)
+                      {"dataset": "dataset", "init": "train_command"}, _train_body, _without_probe)
 # init (DAgger round k only): round k-1's command checkpoint, every weight and the normalisation warm-started from it;
 # the command stage then starts from this stage's checkpoint as always, so it is warm too
-TRAIN_COMMAND = Stage("train_command", "train command policy", "1", "training", "train",
-                      {"dataset": "dataset", "history": "train_history"}, _train_body)
+TRAIN_COMMAND = Stage("train_command", "train command policy", "1", "training",
+                      "train (with aux_goal_weight > 0 the training targets' scene and query names)",
+                      {"dataset": "dataset", "history": "train_history", "centroid:*": "centroid"}, _train_body,
+                      _command_slice)
+# centroid:i (only with train.aux_goal_weight > 0): the training targets' centroids, the goal probe's targets
 
 
 def train_history_node(dataset: Node, train: TrainParams) -> Node:
     return node(TRAIN_HISTORY, {"train": train}, "history encoder", dataset=dataset)
 
 
-def train_command_node(dataset: Node, history: Node, train: TrainParams) -> Node:
-    return node(TRAIN_COMMAND, {"train": train}, "command policy", dataset=dataset, history=history)
+def train_command_node(dataset: Node, history: Node, train: TrainParams,
+                       targets: list[tuple[str, str, Node]] = ()) -> Node:
+    """targets: (scene name, query, centroid node) of every training target, read only by the goal probe
+    (train.aux_goal_weight > 0)."""
+    inputs, ups = _probe_inputs({"train": train}, targets)
+    return node(TRAIN_COMMAND, inputs, "command policy", dataset=dataset, history=history, **ups)
+
+
+def _probe_inputs(inputs: dict, targets: list[tuple[str, str, Node]]) -> tuple[dict, dict[str, Node]]:
+    """`inputs` and the upstream centroids with the targets' names when the goal probe runs, else unchanged."""
+    if inputs["train"].aux_goal_weight <= 0:
+        return inputs, {}
+    return ({**inputs, "targets": [[s, q] for s, q, _ in targets]},
+            {centroid_role(i): c for i, (_, _, c) in enumerate(targets)})
 
 
 def dagger_learning_nodes(k: int, dataset: Node, previous: Node, train: TrainParams, epochs_history: int,
-                          epochs_command: int) -> list[Node]:
+                          epochs_command: int, targets: list[tuple[str, str, Node]] = ()) -> list[Node]:
     """DAgger round k's [history, command, ONNX export] on its aggregated dataset, warm-started from `previous`
-    (round k-1's command node; the behaviour-cloned one for k = 1) with the round's epochs."""
+    (round k-1's command node; the behaviour-cloned one for k = 1) with the round's epochs; targets as for
+    `train_command_node`."""
     warm = dataclasses.replace(train, epochs_history=epochs_history, epochs_command=epochs_command)
     inputs = {"train": warm, "round": k}
     history = node(TRAIN_HISTORY, inputs, f"history encoder (DAgger round {k})", dataset=dataset, init=previous)
-    command = node(TRAIN_COMMAND, inputs, f"command policy (DAgger round {k})", dataset=dataset, history=history)
+    probe_inputs, ups = _probe_inputs(inputs, targets)
+    command = node(TRAIN_COMMAND, probe_inputs, f"command policy (DAgger round {k})", dataset=dataset,
+                   history=history, **ups)
     return [history, command, node(ONNX, {}, f"ONNX export (DAgger round {k})", command=command)]
 
 
@@ -137,8 +172,7 @@ def _state_train_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
     from singer_core.policy.train import train as fit
 
     report = _verified(ctx, n)
-    goals = {(scene, query): load_centroid(ctx.input(n, centroid_role(i)))[0].tolist()
-             for i, (scene, query) in enumerate(n.inputs["targets"])}
+    goals = _goals(ctx, n)
     result = fit(report.path, n.inputs["train"], tmp, ctx.device, stages=("command",),
                  history_checkpoint=ctx.input(n, "history") / "history.pt", goals=goals)
     (Path(tmp) / "history.json").write_text(json.dumps(result.history, indent=1))
@@ -150,7 +184,7 @@ def _state_train_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
 TRAIN_COMMAND_STATE = Stage("train_command_state", "train state command policy", "1", "training",
                             "train, the training targets' scene and query names",
                             {"dataset": "dataset", "history": "train_history", "centroid:*": "centroid"},
-                            _state_train_body)
+                            _state_train_body, _without_probe)
 ONNX_STATE = Stage("onnx_state", "state policy ONNX export", "1", "training", "nothing (the trained policy only)",
                    {"command": "train_command_state"}, _onnx_body)
 

@@ -13,6 +13,8 @@ max_batches_per_epoch: null  # cap on Adam steps per epoch (smoke runs); null = 
 cpu_threads: null         # torch threads while training; null = torch default (1 avoids thrash on small CPUs)
 channels_last: true       # vision CNN in channels-last memory format (same outputs, ~1.5x faster on CPU)
 data_on_device: true      # CUDA only: item tables on the GPU (false: pinned host memory, async batch copies)
+aux_goal_weight: 0.0      # stage 2: weight of a linear probe on the vision feature regressing the target's body-frame
+                          # position (training only; the policy and its ONNX are unchanged); 0 = off
 history_steps: 5          # past steps in the history window (15 values each -> 75 inputs)
 history_hidden: [64, 32]  # history encoder MLP widths
 latent_dim: 8             # history latent width

@@ -105,6 +105,9 @@ class TrainParams(SVNetArch):
     channels_last: run the vision CNN in channels-last memory format (same outputs; faster on CPU)
     data_on_device: on CUDA, keep the item tables on the GPU (else in pinned host memory, batches copied
         asynchronously); ignored on CPU
+    aux_goal_weight: weight of stage 2's auxiliary loss (0: off): a linear probe on the vision feature regresses
+        the target's body-frame position (normalised), so the feature has to say where the object is. The probe
+        exists only while training; the policy, its checkpoint and its ONNX graph are the same network
     """
 
     epochs_history: int = 30
@@ -119,9 +122,12 @@ class TrainParams(SVNetArch):
     cpu_threads: int | None = None
     channels_last: bool = True
     data_on_device: bool = True
+    aux_goal_weight: float = 0.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        require(self.aux_goal_weight >= 0 and math.isfinite(self.aux_goal_weight), ConfigError,
+                f"train.aux_goal_weight must be >= 0, got {self.aux_goal_weight}")
         for key in ("epochs_history", "epochs_command"):
             require(getattr(self, key) >= 0, ConfigError, f"train.{key} must be >= 0, got {getattr(self, key)}")
         require(self.batch_size >= 1, ConfigError, f"train.batch_size must be >= 1, got {self.batch_size}")

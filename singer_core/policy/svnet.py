@@ -183,8 +183,13 @@ class SVNet(nn.Module):
     def command_from_normalized(self, onboard: torch.Tensor, latent: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
         """Stage-2 head on normalised inputs: onboard [B, 8], history latent [B, latent_dim], image [B, 3, H/p, W/p]
         normalised and input-pooled -> command in normalised units [B, 4]. Training's fast path enters here."""
+        return self.command_and_feature(onboard, latent, image)[0]
+
+    def command_and_feature(self, onboard: torch.Tensor, latent: torch.Tensor,
+                            image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """`command_from_normalized` and the vision feature f [B, vision_dim] it read (training's goal probe)."""
         f = self.vision.encode(image, torch.cat([onboard[:, 0:1], onboard[:, 4:8]], dim=1))
-        return self.command(torch.cat([onboard, latent, f], dim=1))
+        return self.command(torch.cat([onboard, latent, f], dim=1)), f
 
     def command_normalized(self, history: torch.Tensor, image: torch.Tensor, onboard: torch.Tensor) -> torch.Tensor:
         """Stage-2 output in normalised units [B, 4]; image uint8 (0..255) or float in the same 0..255 scale."""

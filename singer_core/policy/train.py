@@ -5,6 +5,9 @@ from the sliding window of state changes (MSE in normalised units).
 Stage 2 ("command"): the history encoder is frozen; vision encoder + command head regress the
 expert's commands (MSE in normalised units). Given the targets' centroids (`goals`), stage 2 trains the
 state variant instead (`StateSVNet`: the body-frame goal in place of the vision feature, no images read).
+With `train.aux_goal_weight` > 0 (and the centroids as `probe_goals`), a linear probe on the vision feature
+regresses the same body-frame goal beside the commands, a dense signal of where the object is for the CNN;
+the probe is dropped after training, so the policy and its checkpoint are the network as without it.
 
 Windows are split by trajectory (`split_by_trajectory`), normalisation statistics come from the
 training split only, each stage keeps its best-validation checkpoint, and the same seed gives the
@@ -31,6 +34,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from torch import nn
 
 from singer_core.data import SingerDataset, WindowDataset, split_by_trajectory
 from singer_core.errors import ConfigError, require
@@ -38,12 +42,35 @@ from singer_core.policy.batches import ItemTensors, StageTables, epoch_batches
 from singer_core.policy.features import ONBOARD_DIM, history_delta_steps, history_dim
 from singer_core.policy.params import TrainParams  # noqa: F401 - its old home, still imported
 from singer_core.policy.state_input import GOAL_DIM
-from singer_core.policy.svnet import CheckpointError, StateSVNet, SVNet, load_checkpoint, save_checkpoint
+from singer_core.policy.svnet import (
+    ACTION_DIM,
+    STD_FLOOR,
+    CheckpointError,
+    StateSVNet,
+    SVNet,
+    load_checkpoint,
+    save_checkpoint,
+)
 from singer_core.threads import torch_threads
 
 STAGES = ("history", "command")
 LATENT_CHUNK = 8192  # items per no-grad pass when a stage's tables are built: bounds memory, not a tunable
 EpochCallback = Callable[[str, int, dict[str, float]], None]
+
+
+class GoalProbe(nn.Module):
+    """Training-only head: vision feature [B, vision_dim] -> the body-frame goal [B, 3] in normalised units.
+
+    mean/std: the goal's training-split statistics (m), kept to report the probe's error in metres."""
+
+    def __init__(self, width: int, mean: torch.Tensor, std: torch.Tensor) -> None:
+        super().__init__()
+        self.linear = nn.Linear(width, GOAL_DIM)
+        self.register_buffer("mean", mean.float())
+        self.register_buffer("std", std.float().clamp_min(STD_FLOOR))
+
+    def forward(self, f: torch.Tensor) -> torch.Tensor:
+        return self.linear(f)
 
 
 @dataclass
@@ -114,12 +141,14 @@ def compute_normalization(t: ItemTensors, idx: np.ndarray) -> dict[str, tuple[to
 
 
 @torch.no_grad()
-def stage_tables(model: SVNet, stage: str, t: ItemTensors, device: torch.device, on_device: bool) -> StageTables:
+def stage_tables(model: SVNet, stage: str, t: ItemTensors, device: torch.device, on_device: bool,
+                 probe: GoalProbe | None = None) -> StageTables:
     """Per-item inputs of `stage`, normalised once with the model's statistics (fixed while a stage trains).
 
     history: [normalised history (15K) | normalised θ (2)]; command: [normalised onboard (8) | history
     latent z (frozen in this stage) | normalised action (4)] and the pixel-sum image table; for a StateSVNet
-    [normalised onboard (8) | z | normalised goal (3) | normalised action (4)] and no images.
+    [normalised onboard (8) | z | normalised goal (3) | normalised action (4)] and no images. With a goal
+    `probe` (vision command stage) the goal, normalised with the probe's statistics, follows the action (3).
     """
     dev = next(model.parameters()).device
     if stage == "history":
@@ -132,15 +161,17 @@ def stage_tables(model: SVNet, stage: str, t: ItemTensors, device: torch.device,
     model.train(was_training)
     state = isinstance(model, StateSVNet)
     goal = [model.normalize("goal", t.goal.to(dev)).cpu()] if state else []
+    probed = [((t.goal.to(dev) - probe.mean) / probe.std).cpu()] if probe is not None and not state else []
     vec = torch.cat([model.normalize("onboard", t.onboard.to(dev)).cpu(), z, *goal,
-                     model.normalize_target("action", t.action.to(dev)).cpu()], dim=1)
+                     model.normalize_target("action", t.action.to(dev)).cpu(), *probed], dim=1)
     return StageTables.place(vec, None if state else t.image, device, on_device)
 
 
 def step_outputs(model: SVNet, stage: str, tables: StageTables, idx: torch.Tensor,
-                 channels_last: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+                 channels_last: bool = True, probe: GoalProbe | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """(prediction, target) [B, D] in normalised units for items `idx`: `SVNet.forward`'s layers after the
-    normalisation `stage_tables` did once (test_batches checks it equals the model on raw inputs)."""
+    normalisation `stage_tables` did once (test_batches checks it equals the model on raw inputs). With a goal
+    `probe` (tables built with it) the command's 4 columns are followed by the probe's goal (3)."""
     vec, image = tables.gather(idx)
     if stage == "history":
         k = history_dim(model.cfg.history_steps)
@@ -151,19 +182,31 @@ def step_outputs(model: SVNet, stage: str, tables: StageTables, idx: torch.Tenso
         return model.command_from_normalized(vec[:, :ONBOARD_DIM], vec[:, ONBOARD_DIM:ONBOARD_DIM + lat],
                                              vec[:, ONBOARD_DIM + lat:cut]), vec[:, cut:]
     img = model.image_from_pixel_sums(image)
-    pred = model.command_from_normalized(vec[:, :ONBOARD_DIM], vec[:, ONBOARD_DIM:ONBOARD_DIM + lat],
-                                         img if channels_last else img.contiguous())
+    pred, f = model.command_and_feature(vec[:, :ONBOARD_DIM], vec[:, ONBOARD_DIM:ONBOARD_DIM + lat],
+                                        img if channels_last else img.contiguous())
+    if probe is not None:
+        pred = torch.cat([pred, probe(f)], dim=1)
     return pred, vec[:, ONBOARD_DIM + lat:]
+
+
+def step_loss(pred: torch.Tensor, target: torch.Tensor, probe_weight: float) -> torch.Tensor:
+    """MSE of the targets in normalised units; with the probe's columns (after the 4 command ones) the
+    command MSE plus probe_weight x the goal MSE."""
+    if pred.shape[1] <= ACTION_DIM or probe_weight == 0:
+        return ((pred - target) ** 2).mean()
+    err = (pred - target) ** 2
+    return err[:, :ACTION_DIM].mean() + probe_weight * err[:, ACTION_DIM:].mean()
 
 
 @torch.no_grad()
 def evaluate(model: SVNet, stage: str, tables: StageTables, idx: np.ndarray, batch: int,
-             channels_last: bool = True) -> dict[str, float]:
-    """Mean normalised MSE and per-dim RMSE in physical units over items `idx`."""
+             channels_last: bool = True, probe: GoalProbe | None = None) -> dict[str, float]:
+    """Mean normalised MSE and per-dim RMSE in physical units over items `idx` (of the commands alone when a goal
+    probe runs; its own error is `probe_loss` and `probe_rmse_m`, the RMS distance of its goal from the true one)."""
     model.eval()
     total, count = None, 0
     for b in epoch_batches(idx, batch, None, tables.device, on_host=tables.pinned):
-        pred, target = step_outputs(model, stage, tables, b, channels_last)
+        pred, target = step_outputs(model, stage, tables, b, channels_last, probe)
         se = ((pred - target) ** 2).sum(0)
         total, count = (se if total is None else total + se), count + len(b)
     if total is None:
@@ -172,7 +215,11 @@ def evaluate(model: SVNet, stage: str, tables: StageTables, idx: np.ndarray, bat
     name = "theta" if stage == "history" else "action"
     std = getattr(model, f"{name}_std")
     cols = ("mass", "k_th") if name == "theta" else ("thrust", "wx", "wy", "wz")
+    if probe is not None:
+        mse, probe_mse = mse[:ACTION_DIM], mse[ACTION_DIM:]
     out = {"loss": float(mse.mean())}
+    if probe is not None:
+        out.update(probe_loss=float(probe_mse.mean()), probe_rmse_m=float((probe_mse * probe.std ** 2).sum().sqrt()))
     out.update({f"rmse_{c}": float(v) for c, v in zip(cols, (mse.sqrt() * std).tolist())})
     return out
 
@@ -187,6 +234,7 @@ def train(
     history_checkpoint: str | os.PathLike[str] | None = None,
     goals: Mapping[tuple[str, str], Sequence[float]] | None = None,
     init_checkpoint: str | os.PathLike[str] | None = None,
+    probe_goals: Mapping[tuple[str, str], Sequence[float]] | None = None,
 ) -> TrainResult:
     """Train SV-Net on `dataset`; checkpoints go to `out_dir/{history,command}.pt`.
 
@@ -200,9 +248,11 @@ def train(
         checkpoint of the same architecture and image size, trained on other data (no split check); the
         statistics stay, so the weights keep meaning what they meant. Ignored when stage 2 runs from
         `history_checkpoint` alone.
+    probe_goals: the same centroids for the vision policy's goal probe (`train.aux_goal_weight` > 0); needed then
     """
     with torch_threads(params.cpu_threads):
-        return _train(dataset, params, out_dir, device, on_epoch, stages, history_checkpoint, goals, init_checkpoint)
+        return _train(dataset, params, out_dir, device, on_epoch, stages, history_checkpoint, goals, init_checkpoint,
+                      probe_goals)
 
 
 def _train(
@@ -215,6 +265,7 @@ def _train(
     history_checkpoint: str | os.PathLike[str] | None,
     goals: Mapping[tuple[str, str], Sequence[float]] | None = None,
     init_checkpoint: str | os.PathLike[str] | None = None,
+    probe_goals: Mapping[tuple[str, str], Sequence[float]] | None = None,
 ) -> TrainResult:
     """The training loop proper (`train` only pins the CPU thread count around it)."""
     require(bool(stages) and all(s in STAGES for s in stages) and list(stages) == sorted(stages, key=STAGES.index),
@@ -234,8 +285,13 @@ def _train(
     t_prep = time.perf_counter()
     items, train_idx, val_idx, digest = split_items(ds, params)
     require(len(train_idx) > 0, CheckpointError, f"{ds.path}: no training samples after the split; add data")
+    probing = params.aux_goal_weight > 0 and "command" in stages and goals is None
+    require(not probing or probe_goals is not None, ConfigError,
+            f"train.aux_goal_weight is {params.aux_goal_weight} but no target centroids were given for the goal "
+            f"probe (probe_goals); pass them or set train.aux_goal_weight=0")
     tensors = ItemTensors.build(ds, params.history_steps, params.vision_input_pool, count=train_idx, items=items,
-                                images="command" in stages and goals is None, goals=goals)
+                                images="command" in stages and goals is None,
+                                goals=goals if goals is not None else probe_goals if probing else None)
 
     # -- model: fresh with training-split statistics, or a stage-1 checkpoint ---------------------
     if history_checkpoint is not None and "history" not in stages:
@@ -253,7 +309,13 @@ def _train(
     if goals is not None:  # the state variant: the same history encoder, the goal in place of the vision feature
         model = StateSVNet.from_history(model)
         model.set_normalization({"goal": compute_normalization(tensors, train_idx)["goal"]})
+    probe = None
+    if probing:
+        mean, std = compute_normalization(tensors, train_idx)["goal"]
+        probe = GoalProbe(model.cfg.vision_dim, mean, std)
     model.to(dev)
+    if probe is not None:
+        probe.to(dev)
     if params.channels_last and model.vision is not None:
         model.vision.to(memory_format=torch.channels_last)
     prepare_s = time.perf_counter() - t_prep
@@ -273,11 +335,12 @@ def _train(
         trained = [model.history, model.theta_head] if stage == "history" else heads
         for m in trained:
             m.requires_grad_(True)
-        opt = torch.optim.Adam([p for m in trained for p in m.parameters()], lr=params.lr,
-                               weight_decay=params.weight_decay, fused=True)  # one kernel for all parameters
+        stage_probe = probe if stage == "command" else None
+        opt = torch.optim.Adam([p for m in [*trained, *([stage_probe] if stage_probe else [])] for p in m.parameters()],
+                               lr=params.lr, weight_decay=params.weight_decay, fused=True)  # one kernel for all
         gen = torch.Generator().manual_seed(params.seed * 1000 + STAGES.index(stage))
         t_prep = time.perf_counter()
-        tables = stage_tables(model, stage, tensors, dev, params.data_on_device)
+        tables = stage_tables(model, stage, tensors, dev, params.data_on_device, stage_probe)
         result.prepare_s += time.perf_counter() - t_prep
         epochs = params.epochs_history if stage == "history" else params.epochs_command
         ckpt = out / f"{stage}.pt"
@@ -291,8 +354,8 @@ def _train(
             for i, idx in enumerate(batches):
                 if params.max_batches_per_epoch is not None and i >= params.max_batches_per_epoch:
                     break
-                pred, target = step_outputs(model, stage, tables, idx, params.channels_last)
-                loss = ((pred - target) ** 2).mean()
+                pred, target = step_outputs(model, stage, tables, idx, params.channels_last, stage_probe)
+                loss = step_loss(pred, target, params.aux_goal_weight)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
@@ -303,8 +366,8 @@ def _train(
             seen, busy = seen + run_n, busy + dt
             metrics = {"train_loss": epoch_loss, "samples_per_s": run_n / max(dt, 1e-9),
                        "samples_per_cpu_s": run_n / max(cpu, 1e-9)}
-            val = evaluate(model, stage, tables, val_idx, max(256, params.batch_size), params.channels_last) \
-                if len(val_idx) else {}
+            val = evaluate(model, stage, tables, val_idx, max(256, params.batch_size), params.channels_last,
+                           stage_probe) if len(val_idx) else {}
             metrics.update({f"val_{k}": v for k, v in val.items()})
             score = metrics.get("val_loss", metrics["train_loss"])
             if score < best:
