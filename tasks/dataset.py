@@ -1,4 +1,9 @@
-"""The dataset stage: the shards, in plan order, assembled into one Zarr v3 group with its manifest."""
+"""The dataset stage: the shards, in plan order, assembled into one Zarr v3 group with its manifest.
+
+The heavy arrays' chunk files (image, semantic: one window per file) are hard links to the shard stages' part files
+(`finalize_dataset`), so the shards and every dataset built from them (the behaviour-cloning one, each DAgger
+aggregate) hold those bytes once on disk; the light arrays are copied into the dataset's own shards.
+"""
 
 from __future__ import annotations
 
@@ -33,9 +38,10 @@ def _dataset_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
     return {"samples": ds.num_samples, "windows": ds.num_windows, "shards": parts, "part_shards": used}
 
 
-DATASET = Stage("dataset", "dataset manifest", "3", "dataset", "dataset", {"shard*": "shard"}, _dataset_body)
+DATASET = Stage("dataset", "dataset manifest", "4", "dataset", "dataset", {"shard*": "shard"}, _dataset_body)
 # dataset 2: SHA256SUMS of every file, per-part action bounds in the manifest
 # dataset 3: schema 2 (the source array); images stored without Blosc's bitshuffle (a third fewer bytes)
+# dataset 4: image and semantic one window per file, hard links to the shards' files (one copy on disk, not two)
 
 
 def dataset_node(shards: list[Node], dataset: DatasetParams) -> Node:

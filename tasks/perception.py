@@ -144,12 +144,13 @@ def _shard_slice(inputs: dict) -> dict:
     return out
 
 
-SHARD = Stage("shard", "render + perceive + shard", "3", "perception",
+SHARD = Stage("shard", "render + perceive + shard", "4", "perception",
               "camera, render (without max_batch), perception (without rate_hz; CLIPSeg: weights and export content), "
               "dataset, the target's scene and query names, source (a DAgger round; only when nonzero)",
               {"scene": "scene", "centroid": "centroid", "rollouts": "rollouts"}, _shard_body, _shard_slice)
 # shard 2: parts record their action bounds (checked again by `singer verify`)
 # shard 3: renders + perceives itself (the perceive stage is folded in) and writes the `source` array
+# shard 4: image and semantic one window per file (no sharding codec), so the dataset stage links them
 
 
 def shard_node(scene: Node, centroid: Node, rollouts: Node, perceive_in: dict, dataset: DatasetParams,

@@ -18,8 +18,10 @@ On-disk layout (one Zarr v3 group; N samples at `control_hz`, W = samples per wi
     <dataset>/source/           [N]          int32    0 = expert rollout, k = DAgger round k
     <dataset>/meta/chunk_ends/  [N / W]      int64    cumulative end index of each window
 
-Every array is chunked by one window along time (W samples) and sharded by `shard_windows` windows,
-Blosc zstd. Window i covers samples [chunk_ends[i-1], chunk_ends[i]) and comes from one rollout.
+Every array is chunked by one window along time (W samples), Blosc zstd. image and semantic (the
+`window_files` arrays) are stored one window per file, `<array>/c/<window>/0/0[/0]`, which are hard links
+to the staging parts' files (see data/writer.py); the light arrays are sharded by `shard_windows`
+windows. Window i covers samples [chunk_ends[i-1], chunk_ends[i]) and comes from one rollout.
 """
 
 from __future__ import annotations
@@ -153,13 +155,14 @@ class SingerDataset:
         return {k: self.arrays[k][...] for k in keys}
 
     def blocks(self, key: str) -> Iterator[tuple[int, np.ndarray]]:
-        """Array `key` one Zarr shard at a time, in order: (first sample index, [S, ...] array).
+        """Array `key` one Zarr shard (`shard_windows` windows where it is stored a window per file) at a time, in
+        order: (first sample index, [S, ...] array).
 
         A whole-array pass (training's image table) then holds one shard of raw data at a time, and each
-        read decodes whole shards only, with no Python per sample.
+        read decodes whole shards (whole chunk files) only, with no Python per sample.
         """
         arr = self.arrays[key]
-        step = int((arr.shards or arr.chunks)[0])
+        step = int(arr.shards[0]) if arr.shards else self.params.shard_samples
         for a in range(0, int(arr.shape[0]), step):
             yield a, arr[a:a + step]
 

@@ -2,9 +2,11 @@
 
 One dataset is one Zarr v3 group of time-major arrays (N samples at the control rate), cut into
 fixed-length windows (2 s = 40 samples at 20 Hz by default). Every array is chunked along time by one
-window and sharded by `shard_windows` windows; `meta/chunk_ends` holds the cumulative end index of
-each window (diffusion_policy's `episode_ends`). The writer and the reader both take their layout
-from `ARRAYS` below, so the two cannot drift apart.
+window; the heavy per-pixel arrays (`ArraySpec.window_files`: image, semantic) are stored one window
+per file (no sharding codec), so that the dataset can hard-link its parts' files, and the light ones
+are sharded by `shard_windows` windows; `meta/chunk_ends` holds the cumulative end index of each
+window (diffusion_policy's `episode_ends`). The writer and the reader both take their layout from
+`ARRAYS` below, so the two cannot drift apart.
 """
 
 from __future__ import annotations
@@ -36,7 +38,12 @@ class DatasetError(SingerError):
 
 @dataclass(frozen=True)
 class ArraySpec:
-    """One time-major array: `trailing` is its per-sample shape ('H'/'W' = image height/width)."""
+    """One time-major array: `trailing` is its per-sample shape ('H'/'W' = image height/width).
+
+    window_files: stored one window per file (Zarr chunk = one window, no sharding codec) in parts and
+        dataset alike, so `finalize_dataset` hard-links a part's files instead of re-encoding them; set on
+        the per-pixel arrays, which hold nearly all the bytes. The others are sharded by `shard_windows`.
+    """
 
     name: str
     dtype: str
@@ -44,11 +51,14 @@ class ArraySpec:
     dims: tuple[str, ...]
     description: str
     columns: tuple[str, ...] = ()
+    window_files: bool = False
 
 
 ARRAYS: tuple[ArraySpec, ...] = (
-    ArraySpec("image", "uint8", (3, "H", "W"), ("sample", "channel", "y", "x"), "turbo heatmap rgb, 0..255"),
-    ArraySpec("semantic", "float16", ("H", "W"), ("sample", "y", "x"), "query similarity image (perception output)"),
+    ArraySpec("image", "uint8", (3, "H", "W"), ("sample", "channel", "y", "x"), "turbo heatmap rgb, 0..255",
+              window_files=True),
+    ArraySpec("semantic", "float16", ("H", "W"), ("sample", "y", "x"), "query similarity image (perception output)",
+              window_files=True),
     ArraySpec(
         "state", "float32", (10,), ("sample", "state_dim"),
         "drone state: position m, velocity m/s (world, z down), attitude quaternion xyzw body FRD->world",
@@ -76,7 +86,8 @@ class DatasetParams:
     control_hz: sample rate of every array (Hz); 20 in SINGER
     window_s: window (chunk) length in seconds; 2 s in SINGER
     window_steps: window length in samples; null derives it from window_s * control_hz (must be whole)
-    shard_windows: windows per Zarr shard (one file per array per shard)
+    shard_windows: windows per Zarr shard of the light arrays (one file per array per shard); image and semantic
+        are stored one window per file (`ArraySpec.window_files`)
     compression_level: Blosc zstd level 0..9 (0 stores raw bytes)
     image_height: image rows H (pixels)
     image_width: image columns W (pixels)

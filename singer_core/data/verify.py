@@ -99,8 +99,14 @@ class VerifyReport:
                 "content_digest": self.content_digest}
 
 
+def _file_samples(ds: SingerDataset, name: str) -> int:
+    """Samples per file of array `name`: a shard, or one window for the arrays stored a window per file."""
+    arr = ds.arrays[name]
+    return int((arr.shards or arr.chunks)[0])
+
+
 def _holder(rel: str, ds: SingerDataset) -> str:
-    """What a file holds, e.g. 'image samples 0..159, parts 0-2' for image/c/0/0/0/0."""
+    """What a file holds, e.g. 'state samples 0..79, parts 0-1' for state/c/0/0."""
     name, sep, coords = rel.partition("/c/")
     if not sep or name not in ds.arrays:
         return "metadata" if rel.endswith("zarr.json") else "chunk_ends" if name == "meta/chunk_ends" else "unknown"
@@ -108,7 +114,7 @@ def _holder(rel: str, ds: SingerDataset) -> str:
         i = int(coords.split("/")[0])
     except ValueError:
         return name
-    size = ds.params.shard_samples
+    size = _file_samples(ds, name)
     a, b = i * size, min(ds.num_samples, (i + 1) * size)
     parts = [p["index"] for p in ds.attrs.get("parts", []) if p["start"] < b and p["start"] + p["samples"] > a]
     span = f"part {parts[0]}" if len(parts) == 1 else f"parts {parts[0]}-{parts[-1]}" if parts else "no part"
@@ -116,12 +122,14 @@ def _holder(rel: str, ds: SingerDataset) -> str:
 
 
 def _files_for(ds: SingerDataset, name: str, a: int, b: int) -> str:
-    """The shard file(s) holding samples [a, b) of array `name`."""
+    """The file(s) holding samples [a, b) of array `name` (shards, or window files)."""
     arr = ds.arrays[name]
-    size = ds.params.shard_samples
+    size = _file_samples(ds, name)
     first, last = a // size, max(a, b - 1) // size
     tail = (0,) * (arr.ndim - 1)
     keys = [f"{name}/{arr.metadata.encode_chunk_key((i, *tail))}" for i in range(first, last + 1)]
+    if len(keys) > 4:
+        keys = [keys[0], f"... {len(keys) - 2} more ...", keys[-1]]
     return ", ".join(keys)
 
 

@@ -4,19 +4,28 @@ Design (two phases, so that "one dataset = one Zarr v3 group" holds for the prod
 
 1. `ShardWriter.write(index, batch, ...)` validates one batch of windows (a batch of rollouts from
    the factory) and writes it as a complete Zarr v3 group `<staging>/part-<index:06d>/` — the same
-   arrays and chunking as the dataset, plus attributes: schema version, layout params, sample and
-   window counts, the sha256 of every array's bytes and the id -> text tables it uses. The group is
-   built in `<staging>/.tmp-part-...` and moved into place with `os.replace` of the directory, so
-   writers of different indices (threads, processes, machines sharing a folder) never touch the same
-   files and a crash never leaves a half-written part under a `part-*` name; on an exception the
-   temporary folder is removed.
+   arrays, chunking and codecs as the dataset (the heavy `window_files` arrays, image and semantic,
+   one window per file; the light ones in `shard_windows`-long shards), plus attributes: schema
+   version, layout params, sample and window counts, the sha256 of every array's bytes and the
+   id -> text tables it uses. The group is built in `<staging>/.tmp-part-...` and moved into place
+   with `os.replace` of the directory, so writers of different indices (threads, processes, machines
+   sharing a folder) never touch the same files and a crash never leaves a half-written part under a
+   `part-*` name; on an exception the temporary folder is removed.
 2. `finalize_dataset(staging, out, ...)` checks the parts (expected indices present, same layout,
-   checksums recomputed from the bytes read back), copies their windows in ascending part index —
-   a deterministic order that does not depend on which writer finished first — into one group with
-   window-long chunks and `shard_windows`-long shards, writes `meta/chunk_ends`, and records the
-   manifest (each part's index, first sample, counts, sha256 per array and action bounds) in the group
-   attributes, and the sha256 of every file in `SHA256SUMS` (`sha256sum -c` format). That group is
-   built in a temporary sibling folder and renamed into place as well.
+   checksums recomputed from the bytes read back) and assembles their windows in ascending part index
+   — a deterministic order that does not depend on which writer finished first — into one group with
+   window-long chunks, writes `meta/chunk_ends`, and records the manifest (each part's index, first
+   sample, counts, sha256 per array and action bounds) in the group attributes, and the sha256 of every
+   file in `SHA256SUMS` (`sha256sum -c` format). That group is built in a temporary sibling folder and
+   renamed into place as well. The light arrays are decoded and re-encoded into `shard_windows`-long
+   shards. The heavy ones are not: parts hold whole windows, so the dataset's chunk file k of image or
+   semantic is, byte for byte, chunk file k - (the part's first window) of one part, and once the part's
+   decoded sha256 matches, its chunk files are hard-linked into place (`os.link`; a byte copy where
+   linking fails, e.g. across file systems). The parts and the datasets made from them then share those
+   files' bytes on disk. A part whose layout or codecs differ from the dataset's (written by older code)
+   is decoded and written instead. zarr writes a chunk by writing a new file and renaming it over the old
+   one, which breaks the link; an in-place edit of a file's bytes would change every dataset and part
+   that links it (`singer verify` names such a file).
 
 The product opens with plain `zarr.open_group(path, mode="r")` (or `xarray.open_zarr(path,
 consolidated=False)`: every array has dimension names); `SingerDataset.verify()` re-checks the
@@ -33,7 +42,7 @@ import re
 import shutil
 import tempfile
 import uuid
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -48,6 +57,7 @@ from singer_core.data.schema import (
     DATASET_FORMAT,
     PART_FORMAT,
     SCHEMA_VERSION,
+    ArraySpec,
     DatasetError,
     DatasetParams,
     array_sha256,
@@ -89,22 +99,29 @@ def compressor(dtype: str | np.dtype, level: int) -> BloscCodec:
     return BloscCodec(cname="zstd", clevel=level, shuffle="noshuffle" if np.dtype(dtype).itemsize == 1 else "shuffle")
 
 
+def _create_array(group: zarr.Group, spec: ArraySpec, params: DatasetParams, shard_len: int, **kw: Any) -> zarr.Array:
+    """Array `spec.name` in `group` with window chunks, in `shard_len`-sample shards unless `spec.window_files`
+    (one window per file: a part's chunk files are then the dataset's, see `_link_windows`). kw: data, or shape
+    and dtype."""
+    trailing = params.trailing_shape(spec.name)
+    return group.create_array(
+        spec.name,
+        chunks=(params.steps, *trailing),
+        shards=None if spec.window_files else (shard_len, *trailing),
+        compressors=compressor(spec.dtype, params.compression_level),
+        fill_value=0,
+        dimension_names=spec.dims,
+        attributes={"description": spec.description, "columns": list(spec.columns)},
+        **kw,
+    )
+
+
 def _write_arrays(
     group: zarr.Group, arrays: Mapping[str, np.ndarray], params: DatasetParams, shard_len: int
 ) -> None:
-    """Create every schema array in `group` with window chunks and `shard_len`-sample shards."""
+    """Create every schema array in `group` (window chunks; light arrays in `shard_len`-sample shards)."""
     for spec in ARRAYS:
-        a = arrays[spec.name]
-        trailing = a.shape[1:]
-        group.create_array(
-            spec.name,
-            data=a,
-            chunks=(params.steps, *trailing),
-            shards=(shard_len, *trailing),
-            compressors=compressor(spec.dtype, params.compression_level),
-            dimension_names=spec.dims,
-            attributes={"description": spec.description, "columns": list(spec.columns)},
-        )
+        _create_array(group, spec, params, shard_len, data=arrays[spec.name])
 
 
 def _replace_dir(tmp: Path, dst: Path, overwrite: bool, what: str) -> None:
@@ -315,35 +332,79 @@ def finalize_dataset(
 def _copy_parts(
     root: zarr.Group, groups: Mapping[int, zarr.Group], manifest: list[dict], params: DatasetParams, n: int
 ) -> None:
-    """Stream every array part by part into `root`, writing whole shards; verifies each part's checksum."""
-    s = params.shard_samples
+    """Every array part by part into `root`: the heavy `window_files` arrays by linking the parts' chunk files, the
+    others re-encoded into whole shards; each part's decoded bytes are checked against its sha256 first."""
     for spec in ARRAYS:
-        trailing = params.trailing_shape(spec.name)
-        dst = root.create_array(
-            spec.name, shape=(n, *trailing), dtype=spec.dtype,
-            chunks=(params.steps, *trailing), shards=(s, *trailing),
-            compressors=compressor(spec.dtype, params.compression_level),
-            dimension_names=spec.dims, fill_value=0,
-            attributes={"description": spec.description, "columns": list(spec.columns)},
-        )
-        pending: list[np.ndarray] = []
-        written = buffered = 0
-        for entry in manifest:
-            data = groups[entry["index"]][spec.name][...]
-            if data.dtype != np.dtype(spec.dtype) or data.shape != (entry["samples"], *trailing):
-                raise DatasetError(
-                    f"part {entry['index']}/{spec.name} has {data.dtype} {data.shape}; rewrite that shard"
-                )
-            if array_sha256(data) != entry["sha256"][spec.name]:
-                raise DatasetError(
-                    f"part {entry['index']}/{spec.name}: bytes do not match the recorded sha256; rewrite that shard"
-                )
-            pending.append(data)
-            buffered += len(data)
-            while buffered >= s or (buffered and written + buffered == n):
-                block = np.concatenate(pending) if len(pending) > 1 else pending[0]
-                take = min(s, len(block))
-                dst[written:written + take] = block[:take]
-                written += take
-                rest = block[take:]
-                pending, buffered = ([rest] if len(rest) else []), len(rest)
+        dst = _create_array(root, spec, params, params.shard_samples, shape=(n, *params.trailing_shape(spec.name)),
+                            dtype=spec.dtype)
+        parts = ((entry, *_part_array(groups[entry["index"]], entry, spec, params)) for entry in manifest)
+        if spec.window_files:
+            _link_windows(dst, parts, params.steps)
+        else:
+            _stream_shards(dst, parts, params.shard_samples, n)
+
+
+def _part_array(g: zarr.Group, entry: dict, spec: ArraySpec, params: DatasetParams) -> tuple[zarr.Array, np.ndarray]:
+    """Part `entry`'s array `spec.name` and its decoded data, refused unless dtype, shape and sha256 match."""
+    where = f"part {entry['index']}/{spec.name}"
+    src = g[spec.name]
+    try:
+        data = src[...]
+    except Exception as e:  # zarr/numcodecs raise several types for undecodable chunks
+        raise DatasetError(f"{where}: cannot decode its chunks ({type(e).__name__}); rewrite that shard") from e
+    if data.dtype != np.dtype(spec.dtype) or data.shape != (entry["samples"], *params.trailing_shape(spec.name)):
+        raise DatasetError(f"{where} has {data.dtype} {data.shape}; rewrite that shard")
+    if array_sha256(data) != entry["sha256"][spec.name]:
+        raise DatasetError(f"{where}: bytes do not match the recorded sha256; rewrite that shard")
+    return src, data
+
+
+def _array_dir(arr: zarr.Array) -> Path:
+    """The folder of `arr` in its LocalStore (its zarr.json and chunk files)."""
+    return Path(arr.store_path.store.root) / arr.store_path.path
+
+
+def _layout(arr: zarr.Array) -> dict:
+    """What decides an array's chunk files' bytes and names: everything in its metadata but shape and attributes."""
+    return {k: v for k, v in arr.metadata.to_dict().items() if k not in ("shape", "attributes")}
+
+
+def _link_windows(dst: zarr.Array, parts: Iterable[tuple[dict, zarr.Array, np.ndarray]], steps: int) -> None:
+    """Hard-link each part's chunk files (one window each) to their place in `dst`; a byte copy where `os.link`
+    fails (another file system, no link support); decode + write for a part of another layout (older code).
+
+    Chunk file names come from the arrays' own metadata (`chunk_key_encoding`); a chunk zarr did not write (all
+    fill value) stays absent and reads back as fill value in the dataset as in the part."""
+    layout, dst_dir, tail = _layout(dst), _array_dir(dst), (0,) * (dst.ndim - 1)
+    for entry, src, data in parts:
+        first = entry["start"] // steps
+        if _layout(src) != layout or entry["start"] % steps:
+            dst[entry["start"]:entry["start"] + len(data)] = data
+            continue
+        src_dir = _array_dir(src)
+        for k in range(len(data) // steps):
+            f = src_dir / src.metadata.encode_chunk_key((k, *tail))
+            if not f.is_file():
+                continue
+            to = dst_dir / dst.metadata.encode_chunk_key((first + k, *tail))
+            to.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                os.link(f, to)
+            except OSError:
+                shutil.copyfile(f, to)
+
+
+def _stream_shards(dst: zarr.Array, parts: Iterable[tuple[dict, zarr.Array, np.ndarray]], s: int, n: int) -> None:
+    """Write the parts' data into `dst` in whole `s`-sample shards (the last one may be shorter)."""
+    pending: list[np.ndarray] = []
+    written = buffered = 0
+    for _entry, _src, data in parts:
+        pending.append(data)
+        buffered += len(data)
+        while buffered >= s or (buffered and written + buffered == n):
+            block = np.concatenate(pending) if len(pending) > 1 else pending[0]
+            take = min(s, len(block))
+            dst[written:written + take] = block[:take]
+            written += take
+            rest = block[take:]
+            pending, buffered = ([rest] if len(rest) else []), len(rest)

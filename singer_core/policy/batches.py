@@ -3,7 +3,7 @@
 The readable reference is `WindowBatches` (features.py): per batch it fancy-indexes the raw arrays and
 builds the features in NumPy, then the model normalises and input-pools the full-size heatmaps on every
 step. Here the same features are built once for all items (vectorised, in chunks), the image array is
-read one Zarr shard at a time and reduced on the way to sums of p x p pixel blocks (p =
+read `shard_windows` windows at a time and reduced on the way to sums of p x p pixel blocks (p =
 `vision_input_pool`; exact integers), and each stage normalises what stays fixed during it once
 (`StageTables`), so a training step is two `index_select`s and the network. The tests check that the
 items equal `WindowBatches`' exactly and that the step's output equals `SVNet.forward`'s to 1e-5.

@@ -58,7 +58,7 @@ def test_corrupt_chunk_bytes_are_named(copy):
     raw[100:140] = bytes(40)
     f.write_bytes(bytes(raw))
     report = verify_dataset(copy)
-    assert report.problems[0].startswith("corrupt file image/c/0/0/0/0 (image samples 0..79, part 0)")
+    assert report.problems[0].startswith("corrupt file image/c/0/0/0/0 (image samples 0..39, part 0)")
     assert any(p.startswith("part 0: ") and "image/c/0/0/0/0" in p for p in report.problems[1:])
     assert report.content_digest is None or not report.ok
 

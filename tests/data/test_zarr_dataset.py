@@ -98,7 +98,8 @@ def test_round_trip_plain_zarr(dataset_path, expected):
         assert a.dtype == np.dtype(dtype)
         assert a.shape[0] == n
         assert a.chunks == (STEPS, *a.shape[1:])  # one window per chunk
-        assert a.shards == (STEPS * PARAMS.shard_windows, *a.shape[1:])
+        # image, semantic: one window per file (the parts' files, linked); the rest in shard_windows-long shards
+        assert a.shards == (None if spec_name in ("image", "semantic") else (STEPS * PARAMS.shard_windows, *a.shape[1:]))
         np.testing.assert_array_equal(a[...], expected[spec_name].astype(dtype))
     assert g["image"].shape == (n, 3, 24, 32) and g["semantic"].shape == (n, 24, 32) and g["state"].shape == (n, 10)
     # Bytes unshuffled (bitshuffle scatters the images' bit planes: ~1.6x the bytes), multi-byte types byte-shuffled.
