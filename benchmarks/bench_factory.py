@@ -105,17 +105,19 @@ def plain(overrides: list[str]) -> dict:
     return out
 
 
-def _bytes(path: Path) -> int:
-    """Bytes of the regular files under `path` (links are not followed: the dataset stage links nothing it keeps)."""
-    return sum(p.stat().st_size for p in path.rglob("*") if p.is_file() and not p.is_symlink())
-
-
 def cache_sizes(cache: Path, dataset: Path, samples: int) -> dict:
     """The stage cache's bytes (per stage and in all) against the dataset's, per sample: the issue's target is a whole
-    cache of at most 2x the dataset's bytes per sample (the shards hold the perceived frames once, compressed)."""
-    per_stage = {d.name: _bytes(d) for d in sorted(cache.iterdir()) if d.is_dir()}
-    total, ds = sum(per_stage.values()), _bytes(dataset)
+    cache of at most 2x the dataset's bytes per sample (the shards hold the perceived frames once, compressed).
+
+    Each inode counts once (`tasks.store.disk_bytes`): the datasets' image and semantic files are hard links to the
+    shards'. A stage's figure is what its outputs hold, so files shared by stages count in each of them, and the
+    per-stage figures add up to more than the cache's; `shared_bytes` says by how much."""
+    from tasks.store import disk_bytes
+
+    per_stage = {d.name: disk_bytes([d]) for d in sorted(cache.iterdir()) if d.is_dir()}
+    total, ds = disk_bytes([cache]), disk_bytes([dataset])
     return {"stage_bytes": per_stage, "cache_bytes": total, "dataset_bytes": ds, "samples": samples,
+            "shared_bytes": sum(per_stage.values()) - total,
             "cache_bytes_per_sample": total / max(samples, 1), "dataset_bytes_per_sample": ds / max(samples, 1),
             "cache_over_dataset": total / ds if ds else float("inf")}
 
@@ -126,7 +128,8 @@ def print_generation(p: dict) -> None:
           f"{g['samples_per_s']:.1f} samples/s (target >= 150 on 2 cores)  (load {p['load']})")
     print(f"cache: {c['cache_bytes_per_sample'] / 1e3:.1f} KB/sample in all vs the dataset's "
           f"{c['dataset_bytes_per_sample'] / 1e3:.1f} KB/sample = {c['cache_over_dataset']:.2f}x (target <= 2x); "
-          + ", ".join(f"{k} {v / 1e6:.1f} MB" for k, v in c["stage_bytes"].items()))
+          + ", ".join(f"{k} {v / 1e6:.1f} MB" for k, v in c["stage_bytes"].items())
+          + f" (files hard-linked between stages count in each: {c.get('shared_bytes', 0) / 1e6:.1f} MB)")
 
 
 def flow(overrides: list[str], serial: bool) -> dict:

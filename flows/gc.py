@@ -19,19 +19,27 @@ from pathlib import Path
 from flows.config import load_config
 from flows.plan import make_plan
 from tasks.scene import scene_node
-from tasks.store import MARKER, StageStore
+from tasks.store import MARKER, StageStore, regular_files
 
 GC_PREFIX = ".gc-"
 
 
-def _size(path: Path) -> int:
-    total = 0
-    for root, _dirs, files in os.walk(path):
-        for f in files:
-            p = Path(root) / f
-            if not p.is_symlink():
-                total += p.stat().st_size
-    return total
+def freed_bytes(doomed: dict[str, list[Path]]) -> dict[str, int]:
+    """Bytes that removing the `doomed` outputs (stage -> folders) gives back, per stage. An inode counts once, and
+    only where every one of its links is doomed: the datasets' image and semantic files are hard links to the
+    shards', so removing a dataset whose shards stay frees only its own files. A file shared by doomed outputs of
+    two stages counts in the first stage (sorted) that holds it."""
+    inodes: dict[tuple[int, int], list] = {}  # (dev, ino) -> [size, links, links seen, stage]
+    for stage in sorted(doomed):
+        for out in doomed[stage]:
+            for st in regular_files(out):
+                rec = inodes.setdefault((st.st_dev, st.st_ino), [st.st_size, st.st_nlink, 0, stage])
+                rec[2] += 1
+    freed = dict.fromkeys(doomed, 0)
+    for size, links, seen, stage in inodes.values():
+        if seen >= links:
+            freed[stage] += size
+    return freed
 
 
 def _mlflow_keys(artifacts: str) -> set[tuple[str, str]]:
@@ -90,6 +98,7 @@ def collect(overrides: list[str], keep_configs: list[list[str]], dry_run: bool) 
     if not store.root.is_dir():
         return {"removed": freed, "kept": 0, "dry_run": dry_run}
     kept = 0
+    doomed: dict[str, list[Path]] = {}
     for stage_dir in sorted(p for p in store.root.iterdir() if p.is_dir()):
         for leftover in stage_dir.glob(f"{GC_PREFIX}*"):  # an earlier gc that was killed midway
             if not dry_run:
@@ -97,14 +106,15 @@ def collect(overrides: list[str], keep_configs: list[list[str]], dry_run: bool) 
         for out in sorted(p for p in stage_dir.iterdir() if p.is_dir() and not p.name.startswith(".")):
             if (stage_dir.name, out.name) in keep:
                 kept += 1
-                continue
-            d = freed.setdefault(stage_dir.name, {"outputs": 0, "bytes": 0})
-            d["outputs"] += 1
-            d["bytes"] += _size(out)
-            if not dry_run:
-                doomed = out.with_name(f"{GC_PREFIX}{out.name}")
-                os.replace(out, doomed)  # no longer done from here on
-                shutil.rmtree(doomed)
+            else:
+                doomed.setdefault(stage_dir.name, []).append(out)
+    for stage, nbytes in freed_bytes(doomed).items():
+        freed[stage] = {"outputs": len(doomed[stage]), "bytes": nbytes}
+    if not dry_run:
+        for out in (o for outs in doomed.values() for o in outs):
+            gone = out.with_name(f"{GC_PREFIX}{out.name}")
+            os.replace(out, gone)  # no longer done from here on
+            shutil.rmtree(gone)
     return {"removed": freed, "kept": kept, "dry_run": dry_run}
 
 

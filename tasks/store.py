@@ -24,9 +24,10 @@ import os
 import re
 import shutil
 import socket
+import stat
 import time
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -74,6 +75,30 @@ def flatten(tree: Any, prefix: str = "") -> dict[str, Any]:
         else:
             out[f"{prefix}{k}"] = v
     return out
+
+
+def regular_files(path: Path) -> Iterator[os.stat_result]:
+    """`os.lstat` of every regular file under `path` (symbolic links are not followed: the dataset stage's staging
+    links to the shards are gone by the time it publishes, and a link's target is counted where it lives)."""
+    for root, _dirs, files in os.walk(path):
+        for f in files:
+            st = os.lstat(os.path.join(root, f))
+            if stat.S_ISREG(st.st_mode):
+                yield st
+
+
+def disk_bytes(paths: Iterable[Path], seen: set[tuple[int, int]] | None = None) -> int:
+    """Bytes on disk of the regular files under `paths`, each inode once: the dataset stage hard-links the shards'
+    image and semantic files, and a per-name sum would count them once per dataset and once per shard.
+    seen: (st_dev, st_ino) of files already counted elsewhere (not counted again; updated with these)."""
+    seen = set() if seen is None else seen
+    total = 0
+    for path in paths:
+        for st in regular_files(path):
+            if (st.st_dev, st.st_ino) not in seen:
+                seen.add((st.st_dev, st.st_ino))
+                total += st.st_size
+    return total
 
 
 def stage_key(stage: str, version: str, config: Any, upstream: dict[str, str] | None = None) -> str:

@@ -85,3 +85,30 @@ def test_fault_hook_is_off_by_default(monkeypatch, tmp_path):
     monkeypatch.delenv(faults.ENV, raising=False)
     assert StageStore(tmp_path).publish("tree", "0" * 20, lambda tmp: {"n": 1})["summary"] == {"n": 1}
     assert os.environ.get(faults.ENV) is None
+
+
+def test_cache_bytes_count_each_hard_linked_file_once(tmp_path):
+    """The datasets hard-link the shards' image files: the cache's size, and what gc frees, count each inode once."""
+    from benchmarks.bench_factory import cache_sizes
+    from flows.gc import freed_bytes
+    from tasks.store import disk_bytes
+
+    cache = tmp_path / "cache"
+    shard, bc, agg = cache / "shard" / "k1", cache / "dataset" / "k2", cache / "dataset" / "k3"
+    for d in (shard, bc, agg):
+        d.mkdir(parents=True)
+        (d / "own.bin").write_bytes(b"m" * 100)  # each output's own metadata
+    (shard / "image.bin").write_bytes(b"x" * 10_000)
+    os.link(shard / "image.bin", bc / "image.bin")
+    os.link(shard / "image.bin", agg / "image.bin")
+    (bc / "to-shard").symlink_to(shard, target_is_directory=True)  # not followed
+    assert disk_bytes([cache]) == 10_000 + 3 * 100
+    assert disk_bytes([bc]) == disk_bytes([agg]) == 10_100
+    c = cache_sizes(cache, bc, samples=10)
+    assert c["cache_bytes"] == 10_300 and c["dataset_bytes"] == 10_100 and c["stage_bytes"] == {
+        "dataset": 10_200, "shard": 10_100}
+    assert c["shared_bytes"] == 10_000 and c["cache_over_dataset"] == pytest.approx(10_300 / 10_100)
+    # Removing one dataset frees only its own file while the shard and the other dataset keep the image.
+    assert freed_bytes({"dataset": [bc]}) == {"dataset": 100}
+    assert freed_bytes({"dataset": [bc, agg]}) == {"dataset": 200}
+    assert freed_bytes({"dataset": [bc, agg], "shard": [shard]}) == {"dataset": 10_200, "shard": 100}
