@@ -22,3 +22,5 @@ eval:
   trials_per_split: 8
   batch_size: 8
   duration_s: 12.0
+dagger:
+  rounds: 1              # one DAgger round on the policy's own flights: easy 40 % -> 90 % goal (20 trials, docs/flight.md)

@@ -24,7 +24,8 @@ def test_rounds_zero_is_plain_behaviour_cloning_and_reads_no_dagger_setting(plan
     p0 = plans[0]
     assert p0.dagger == [] and p0.onnx is p0.learning[-1]
     assert not any(n.name == "dagger_fly" for n in p0.nodes())
-    other = make_plan(load_config([*QUICK, "dagger.starts=3", "dagger.beta=[0.5,0.2]", "dagger.epochs_command=1"]))
+    other = make_plan(load_config([*QUICK, "dagger.rounds=0", "dagger.starts=3", "dagger.beta=[0.5,0.2]",
+                                     "dagger.epochs_command=1"]))
     assert keys(other) == keys(p0)  # no rounds-0 node reads the dagger group: today's keys stay
 
 
