@@ -161,6 +161,11 @@ def _compile(fn: ca.Function, params: MPCParams) -> ca.Function:
     return ca.external(fn.name(), str(lib))
 
 
+def _np(a: ca.DM) -> Array:
+    """A dense CasADi column as a flat numpy array."""
+    return a.full().ravel()
+
+
 class _Outcome(NamedTuple):
     """What a solver returns to `MPCExpert.solve`."""
 
@@ -185,6 +190,7 @@ class MPCExpert:
         w, p, r, g = _build(params, drone, n)
         self._lbw = np.tile(np.r_[drone.u_min, np.full(STATE_DIM, -np.inf)], n)
         self._ubw = np.tile(np.r_[drone.u_max, np.full(STATE_DIM, np.inf)], n)
+        self._lbw_dm, self._ubw_dm = ca.DM(self._lbw), ca.DM(self._ubw)
         cost = 0.5 * ca.sumsqr(r)
         if params.solver == "sqp_hpipm":
             jac_r, jac_g = ca.jacobian(r, w), ca.jacobian(g, w)
@@ -242,31 +248,35 @@ class MPCExpert:
         return np.concatenate([u, x_ref[1:]], axis=1).ravel()
 
     def _sqp(self, w: Array, p: Array, iters: int) -> _Outcome:
-        """Up to `iters` Gauss-Newton steps, each an HPIPM QP in the step d: A d = -gap, box bounds."""
+        """Up to `iters` Gauss-Newton steps, each an HPIPM QP in the step d: A d = -gap, box bounds.
+
+        The iterate, parameters and bounds stay CasADi DMs between the QP-data function and the QP (the same
+        double arithmetic as on numpy arrays, without converting ~2,000 numbers each way per iteration)."""
         if iters == 0:
             return _Outcome(w, None, False, "no SQP iterations allowed (expert.sqp_iter)", 0, math.nan, math.nan)
-        w, step_norm, lam, model_cost = w.copy(), math.inf, None, math.nan
+        w, p, step_norm, lam, model_cost = ca.DM(w), ca.DM(p), math.inf, None, math.nan
         for it in range(1, iters + 1):
             h, g, a, gap, cost = self._qp_data(w, p)
-            rhs = -np.asarray(gap).ravel()
+            rhs = -gap
             try:
-                sol = self._qp(h=h, g=g, a=a, lba=rhs, uba=rhs, lbx=self._lbw - w, ubx=self._ubw - w)
+                sol = self._qp(h=h, g=g, a=a, lba=rhs, uba=rhs, lbx=self._lbw_dm - w, ubx=self._ubw_dm - w)
             except RuntimeError as err:
-                return _Outcome(w, None, False, f"QP error: {str(err).splitlines()[-1][:120]}", it, math.nan, math.nan)
+                return _Outcome(_np(w), None, False, f"QP error: {str(err).splitlines()[-1][:120]}", it, math.nan,
+                                math.nan)
             stats = self._qp.stats()
-            d = np.asarray(sol["x"]).ravel()
-            if not stats.get("success", False) or not np.all(np.isfinite(d)):
+            d = sol["x"]
+            if not stats.get("success", False) or not d.is_regular():
                 status = f"QP failed: HPIPM status {stats.get('return_status', 'unknown')}"
-                return _Outcome(w, None, False, status, it, math.nan, math.nan)
+                return _Outcome(_np(w), None, False, status, it, math.nan, math.nan)
             w += d
-            lam = np.asarray(sol["lam_a"]).ravel()
-            step_norm = float(np.max(np.abs(d)))
+            lam = sol["lam_a"]
+            step_norm = float(ca.mmax(ca.fabs(d)))
             model_cost = float(cost) + float(sol["cost"])  # Gauss-Newton model 1/2 |r + J d|² at the new w
             if step_norm < self.params.sqp_step_tol:
-                return _Outcome(w, lam, True, "converged", it, step_norm, model_cost)
+                return _Outcome(_np(w), _np(lam), True, "converged", it, step_norm, model_cost)
         ok = not self.params.sqp_require_convergence
         status = "iteration limit" if ok else "not converged (expert.sqp_require_convergence)"
-        return _Outcome(w, lam, ok, status, iters, step_norm, model_cost)
+        return _Outcome(_np(w), _np(lam), ok, status, iters, step_norm, model_cost)
 
     def _ipopt(self, w0: Array, p: Array, lam_g: Array | None) -> _Outcome:
         """The reference: IPOPT to convergence, warm-started from the shifted primal and dual."""
