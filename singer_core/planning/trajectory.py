@@ -149,17 +149,32 @@ class _ArcSpline:
 
 def _speed_profile(kappa: Array, ds: float, v_max: float, a_max: float, v_start: float = 0.0) -> Array:
     """Fastest v(s) from v_start (0: rest) to rest with v <= v_max and |tangential + centripetal accel| <= a_max.
-    A start speed the bounds or the remaining length cannot brake from is lowered to what they allow."""
+    A start speed the bounds or the remaining length cannot brake from is lowered to what they allow.
+
+    The passes are a recurrence (each step's tangential budget depends on the speed just reached), so they loop, on
+    Python floats rather than numpy scalars (the same IEEE operations: `**` is C pow either way), and skip the budget
+    where the speed cannot rise anyway (v2[i] <= v2[j]: the min keeps v2[i] whatever the budget): bit for bit the
+    plain loop's result, several times faster.
+    """
     v_cap2 = np.minimum(v_max**2, a_max / np.maximum(kappa, 1e-9))
-    v2 = v_cap2.copy()
-    v2[0] = min(v_start**2, v_cap2[0])
+    v2 = v_cap2.tolist()
+    k = np.asarray(kappa, dtype=np.float64).tolist()
+    a2, step = float(a_max) ** 2, 2.0 * float(ds)  # 2 a_t ds == (2 ds) a_t exactly: doubling never rounds
+    v2[0] = min(float(v_start) ** 2, v2[0])
     v2[-1] = 0.0
-    for order in (range(1, len(v2)), range(len(v2) - 2, -1, -1)):  # forward, then backward pass
+    n = len(v2)
+    for order in (range(1, n), range(n - 2, -1, -1)):  # forward, then backward pass
+        forward = order.step == 1
         for i in order:
-            j = i - 1 if order.step == 1 else i + 1
-            a_t = math.sqrt(max(a_max**2 - (kappa[j] * v2[j]) ** 2, 0.0))
-            v2[i] = min(v2[i], v2[j] + 2.0 * a_t * ds)
-    return np.sqrt(v2)
+            j = i - 1 if forward else i + 1
+            vj = v2[j]
+            if v2[i] <= vj:
+                continue
+            a_t = math.sqrt(max(a2 - (k[j] * vj) ** 2, 0.0))
+            reach = vj + step * a_t
+            if reach < v2[i]:
+                v2[i] = reach
+    return np.sqrt(np.asarray(v2))
 
 
 def _time_law(arc: _ArcSpline, params: TrajectoryParams, h: float, v_start: float = 0.0) -> CubicSpline:
