@@ -202,6 +202,9 @@ class MPCExpert:
                 "error_on_fail": False,
             }  # fmt: skip
             self._qp = ca.conic("mpc_qp", "hpipm", {"h": qp_data.sparsity_out(0), "a": jac_g.sparsity()}, opts)
+            # the QP's inputs after (h, g, a, lba, uba, lbx, ubx): x0, lam_x0, lam_a0, ... at their defaults (zero)
+            self._qp_rest = [ca.DM.zeros(self._qp.sparsity_in(i)) for i in range(7, self._qp.n_in())]
+            self._qp_out = {k: self._qp.index_out(k) for k in ("x", "lam_a", "cost")}
         else:
             opts = {
                 "expand": True, "print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
@@ -251,27 +254,28 @@ class MPCExpert:
         """Up to `iters` Gauss-Newton steps, each an HPIPM QP in the step d: A d = -gap, box bounds.
 
         The iterate, parameters and bounds stay CasADi DMs between the QP-data function and the QP (the same
-        double arithmetic as on numpy arrays, without converting ~2,000 numbers each way per iteration)."""
+        double arithmetic as on numpy arrays, without converting ~2,000 numbers each way per iteration), and both
+        are called positionally (`Function.call`: CasADi's keyword wrapper costs ~0.1 ms a call)."""
         if iters == 0:
             return _Outcome(w, None, False, "no SQP iterations allowed (expert.sqp_iter)", 0, math.nan, math.nan)
         w, p, step_norm, lam, model_cost = ca.DM(w), ca.DM(p), math.inf, None, math.nan
         for it in range(1, iters + 1):
-            h, g, a, gap, cost = self._qp_data(w, p)
+            h, g, a, gap, cost = self._qp_data.call([w, p])
             rhs = -gap
             try:
-                sol = self._qp(h=h, g=g, a=a, lba=rhs, uba=rhs, lbx=self._lbw_dm - w, ubx=self._ubw_dm - w)
+                sol = self._qp.call([h, g, a, rhs, rhs, self._lbw_dm - w, self._ubw_dm - w, *self._qp_rest])
             except RuntimeError as err:
                 return _Outcome(_np(w), None, False, f"QP error: {str(err).splitlines()[-1][:120]}", it, math.nan,
                                 math.nan)
             stats = self._qp.stats()
-            d = sol["x"]
+            d = sol[self._qp_out["x"]]
             if not stats.get("success", False) or not d.is_regular():
                 status = f"QP failed: HPIPM status {stats.get('return_status', 'unknown')}"
                 return _Outcome(_np(w), None, False, status, it, math.nan, math.nan)
             w += d
-            lam = sol["lam_a"]
+            lam = sol[self._qp_out["lam_a"]]
             step_norm = float(ca.mmax(ca.fabs(d)))
-            model_cost = float(cost) + float(sol["cost"])  # Gauss-Newton model 1/2 |r + J d|² at the new w
+            model_cost = float(cost) + float(sol[self._qp_out["cost"]])  # Gauss-Newton model 1/2 |r + J d|² at the new w
             if step_norm < self.params.sqp_step_tol:
                 return _Outcome(_np(w), _np(lam), True, "converged", it, step_norm, model_cost)
         ok = not self.params.sqp_require_convergence
