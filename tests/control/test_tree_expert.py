@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -164,3 +165,49 @@ def test_a_fast_drone_beside_a_branch_joins_it_from_its_lead_point(expert, drone
     assert not led_fell and np.linalg.norm(led_ref.velocity[0]) > 0.5 * 1.4 > np.linalg.norm(flat_ref.velocity[0])
     led_u, flat_u = expert.relabel(emap, x[None], drone.theta).actions[0], direct.relabel(emap, x[None], drone.theta).actions[0]
     assert led_u[0] > flat_u[0] and np.abs(led_u[1:3]).max() < np.abs(flat_u[1:3]).max()
+
+
+def strayed_states(emap: ExpertMap, n: int, seed: int = 0) -> np.ndarray:
+    """[n, 10] states as a policy visits them: near tree nodes, off by up to 0.4 m, moving up to 1 m/s each way,
+    tilted and turned; one hovering at the root (the hold) and one flying past it."""
+    rng = np.random.default_rng(seed)
+    tree = emap.tree
+    at = rng.choice(np.arange(1, tree.num_nodes), n - 2, replace=False)
+    x = np.stack([hover_state(tree.nodes[i] + rng.uniform(-0.4, 0.4, 3), rng.uniform(-np.pi, np.pi)) for i in at])
+    x[:, 3:6] = rng.uniform(-1.0, 1.0, (len(x), 3))
+    tilt = rng.normal(0.0, 0.05, (len(x), 3))
+    x[:, 6:9] += tilt
+    x[:, 6:10] /= np.linalg.norm(x[:, 6:10], axis=1, keepdims=True)
+    root = hover_state(tree.nodes[tree.root], 0.0)
+    past = root.copy()
+    past[3:6] = [1.2, 0.0, 0.0]
+    return np.vstack([x, root, past])
+
+
+def test_fast_relabel_is_the_pre_speed_up_path_bit_for_bit(expert, emap, drone):
+    """The relabel speed-up (DM-native SQP, the speed profile's fast loop) changes no label: the same nodes,
+    successes, fallbacks and commands to the bit as the pre-speed-up code (benchmarks/bench_relabel.py keeps it
+    verbatim), on states a policy strays to."""
+    from benchmarks.bench_relabel import legacy_path
+
+    x = strayed_states(emap, 24)
+    theta = drone.theta * np.random.default_rng(1).uniform(0.8, 1.2, (len(x), 2))
+    fast = expert.relabel(emap, x, theta)
+    with legacy_path():
+        old = expert.relabel(emap, x, theta)
+    assert fast.success.all()
+    for name in ("actions", "nodes", "success", "fallbacks"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(old, name), err_msg=name)
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc for code generation")
+def test_relabel_with_compiled_qp_data_is_bit_identical(expert, emap, drone, tmp_path):
+    """dagger.expert_codegen relabels with the MPC's QP data compiled: the labels are the virtual machine's exactly
+    (a 0.5 s horizon keeps the compile short)."""
+    short = dataclasses.replace(expert.mpc.params, horizon_s=0.5, cache_dir=str(tmp_path))
+    vm, cg = (TreeExpert(expert.params, MPCExpert(dataclasses.replace(short, codegen=c), drone), expert.trajectory)
+              for c in (False, True))
+    x = strayed_states(emap, 16, seed=2)
+    a, b = vm.relabel(emap, x, drone.theta), cg.relabel(emap, x, drone.theta)
+    for name in ("actions", "nodes", "success", "fallbacks"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)

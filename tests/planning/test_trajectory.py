@@ -235,3 +235,22 @@ def test_a_gentler_final_stop_brakes_over_a_longer_approach(traj: Trajectory, pa
     assert shape_trajectory(PATH, CENTROID, dataclasses.replace(params, a_stop=0.0), drone).duration == traj.duration
     with pytest.raises(ConfigError, match="trajectory.a_stop"):
         dataclasses.replace(params, a_stop=5.0)
+
+
+def test_speed_profile_is_the_plain_loop_bit_for_bit(params: TrajectoryParams, drone: DroneParams) -> None:
+    """The speed profile's fast loop (Python floats, skipping where the speed cannot rise) returns the pre-speed-up
+    loop's profile exactly: on real paths' curvature (from rest and moving) and on rough random curvature."""
+    from benchmarks.bench_relabel import legacy_speed_profile
+    from singer_core.planning import trajectory as tr
+
+    cases = []
+    for path, v0 in ((PATH, 0.0), (PATH, 1.2), (PATH[[0, 1, 2]] + [0.3, 0.0, 0.0], 2.5)):
+        arc = tr._ArcSpline(path, params.arc_step)
+        s = np.linspace(0.0, arc.length, int(np.ceil(arc.length / params.arc_step)) + 1)
+        cases.append((np.linalg.norm(arc.eval(s)[2], axis=1), arc.length / (len(s) - 1), params.v_max, params.a_max, v0))
+    rng = np.random.default_rng(0)
+    for n in (2, 3, 50, 700):
+        cases.append((np.abs(rng.normal(0.0, 2.0, n)), 0.01, rng.uniform(0.5, 3.0), rng.uniform(0.5, 3.0), rng.uniform(0, 3)))
+    for kappa, ds, v_max, a_max, v0 in cases:
+        np.testing.assert_array_equal(tr._speed_profile(kappa, ds, v_max, a_max, v0),
+                                      legacy_speed_profile(kappa, ds, v_max, a_max, v0))
