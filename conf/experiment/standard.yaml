@@ -64,5 +64,5 @@ eval:
         - {scene: park, query: the garden bench}
 dagger:
   rounds: 1          # one round on the policy's own flights (quick preset: easy 25% -> 95% goal, docs/flight.md)
-  starts: 4          # flights per training target (48 in all, ~7k expert labels at ~50-150 ms each on 2 cores)
+  starts: 12         # flights per training target (144 in all, ~25k expert labels): 4 a target gave easy 38 %, 12 give 71 %
   held_out: 2        # the round's own goal rate, per target
