@@ -8,7 +8,8 @@ transmittance_min: 0.0001  # a pixel stops before its transmittance would fall t
 radius_sigma: 3.33      # max footprint half-extent in sigmas (sqrt(2 ln 255), as gsplat)
 near_plane: 0.05        # m; Gaussians nearer than max(camera.near, near_plane) are culled
 background: [0.0, 0.0, 0.0]  # rgb behind the splats
-# poses per internal chunk (bigger batches are split). 4 is fastest for the CPU (numba) path on the 2-core box,
-# office scene, 64 poses a call: 14.0 ms/frame on 1 thread (16: 16.3) and 8.8 on 2 (16: 10.1). On CUDA raise it.
+# poses per internal chunk (bigger batches are split). On the CPU (numba) path, 2-core box, office scene, 64 poses a
+# call, 1 thread: 10.4-11.4 ms/frame for 1, 4, 8 or 16 (noise; 2 threads 7-10). On CUDA raise it.
 max_batch: 4
-cpu_compositor: numba   # CPU compositing: numba (stops each pixel once opaque) or torch (dense reference; CUDA uses it)
+cpu_compositor: numba   # CPU projection, binning, compositing: numba loops (each pixel stops once opaque) or torch (the
+                        # vectorised reference; CUDA uses it)

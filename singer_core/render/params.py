@@ -35,9 +35,10 @@ class RenderParams:
         effective plane is max(camera.near, near_plane)
     background: [3] rgb composited behind the splats (not behind depth or channels)
     max_batch: poses rendered per internal chunk; bigger batches are split, bounding peak memory
-    cpu_compositor: how the torch backend composites on CPU: "numba" (per-pixel loop that stops each pixel
-        once opaque; singer_core/render/cpu_composite.py) or "torch" (the dense reference it is tested
-        against, also what runs on CUDA)
+    cpu_compositor: how the torch backend projects, bins and composites on CPU: "numba" (one loop per camera
+        for the projection, a counting sort for the binning, a per-pixel loop that stops each pixel once opaque;
+        singer_core/render/cpu_project.py, cpu_composite.py) or "torch" (the vectorised reference they are
+        tested against, also what runs on CUDA)
     """
 
     backend: str = "torch"

@@ -18,6 +18,9 @@ up to float rounding (tests/render/test_gsplat_backend.py checks PSNR >= 40 dB):
    that stops each pixel once it is opaque (cpu_composite.py); this dense version stays for CUDA and as
    its reference.
 
+On CPU with the numba compositor, steps 1 and 2 are numba too: one loop per camera projects and culls each
+Gaussian in registers (cpu_project.py; the torch `_project` is its reference) and a counting sort bins the pairs.
+
 Pixel centres are at (i + 0.5, j + 0.5). Outputs follow `RenderOutput`.
 """
 
@@ -102,13 +105,16 @@ class TorchSplatRenderer:
         self.background = torch.as_tensor(params.background, dtype=f32, device=dev)
         self._evals_per_chunk = EVALS_PER_CHUNK.get(dev.type, EVALS_PER_CHUNK["cuda"])
         self._composite_fn = self._composite
+        self._project_fn = self._project
         self._numba_bin = None
         if dev.type == "cpu" and params.cpu_compositor == "numba":
-            from singer_core.render import cpu_composite  # imports numba: only where it is used
+            from singer_core.render import cpu_composite, cpu_project  # imports numba: only where it is used
 
             self._numba_composite = cpu_composite.composite
             self._numba_bin = cpu_composite.bin_pairs
+            self._numba_project = cpu_project.project
             self._composite_fn = self._composite_numba
+            self._project_fn = self._project_numba
 
         # Image and tile geometry.
         self.width, self.height = camera.width, camera.height
@@ -126,6 +132,11 @@ class TorchSplatRenderer:
         self._kx = self.fx * math.sqrt(1.0 + max(self._lim_x) ** 2)
         self._ky = self.fy * math.sqrt(1.0 + max(self._lim_y) ** 2)
         self._sqrt_eps = math.sqrt(params.eps2d)
+        if self._project_fn != self._project:  # the numba projection's inputs, float32 as torch rounds them
+            self._covs6 = self.covs[:, [0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]].contiguous()
+            self._intr = np.array([self.fx, self.fy, self.cx, self.cy, self.near, self.far, self._kx, self._ky,
+                                   self._sqrt_eps, params.eps2d, *self._lim_x, *self._lim_y], np.float32)
+            self._size = np.array([self.width, self.height], np.float32)
 
     # --- public API ------------------------------------------------------------------------
     def render(self, world_from_camera: torch.Tensor, channels: torch.Tensor | None = None,
@@ -162,7 +173,7 @@ class TorchSplatRenderer:
         n_feat = ch.shape[1] if only else 5 + (0 if ch is None else ch.shape[1])
         ts, tx_n, ty_n = self.tile_size, self.tiles_x, self.tiles_y
         out = torch.zeros(b * ty_n * tx_n, ts * ts, n_feat, device=self.device)
-        proj = self._project(poses)
+        proj = self._project_fn(poses)
         if proj is not None:
             bidx, gidx, u, v, z, conic, rx, ry = proj
             feats = ch[gidx] if only else self._features(poses, bidx, gidx, z, ch)
@@ -222,6 +233,10 @@ class TorchSplatRenderer:
         inv = 1.0 / det[keep]
         conic = torch.stack([c[keep] * inv, -bb[keep] * inv, a[keep] * inv], dim=-1)  # [M, 3]
         return bidx[keep], gidx[keep], u[keep], v[keep], z[keep], conic, rx[keep], ry[keep]
+
+    def _project_numba(self, poses: torch.Tensor):
+        """`_project`'s visible pairs from one numba loop per camera (cpu_project.py), each camera's depth-sorted."""
+        return self._numba_project(poses, self.means, self._covs6, self.extend, self._ext_sigma, self._intr, self._size)
 
     def _features(self, poses, bidx, gidx, z, ch) -> torch.Tensor:
         """Per visible pair: [M, 5 + C] = (rgb from SH seen from this camera, camera z, 1, channels)."""

@@ -1,0 +1,105 @@
+"""The numba CPU projection (cpu_project.py) against the torch projection it replaces on CPU (its reference).
+
+Both compute each pair's terms in float32 with the same operations; what may differ is how BLAS rounds the torch
+path's two matrix products. On this project's CPU box the two agree bit for bit (pairs, values and renders); the
+tests allow 1 ulp-scale differences (rtol 1e-6) and culling-edge flips of at most 0.01 % of the pairs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from singer_core.render import CameraParams, RenderParams, TorchSplatRenderer
+from singer_core.scene import build_scene
+from tests.configs import load_group, scene_spec
+from tests.render.test_numba_compositor import assert_outputs_close, random_poses
+from tests.render.test_torch_backend import CAM, random_scene
+
+
+@pytest.fixture(scope="module")
+def office():
+    """The shipped office (56k Gaussians), the policy camera and 16 poses inside it."""
+    scene = build_scene(scene_spec("office"))
+    cam = load_group(CameraParams, "camera/policy")
+    return scene, cam, random_poses(cam, 16, scene.bounds_min, scene.bounds_max, seed=0)
+
+
+def by_pair(proj) -> dict[tuple[int, int], np.ndarray]:
+    """(camera, Gaussian) -> [u, v, z, conic a, b, c, rx, ry] of a projection's visible pairs."""
+    bidx, gidx, u, v, z, conic, rx, ry = proj
+    vals = torch.stack([u, v, z, *conic.T, rx, ry], dim=1).numpy()
+    return {(int(b), int(g)): vals[i] for i, (b, g) in enumerate(zip(bidx.tolist(), gidx.tolist()))}
+
+
+def test_same_pairs_and_values_as_the_torch_projection(office):
+    scene, cam, poses = office
+    r = TorchSplatRenderer(scene, cam, RenderParams())
+    assert r._project_fn == r._project_numba
+    for i in range(0, 16, 4):
+        fast, ref = by_pair(r._project_numba(poses[i : i + 4])), by_pair(r._project(poses[i : i + 4]))
+        assert len(ref) > 20_000
+        assert len(fast.keys() ^ ref.keys()) <= 1e-4 * len(ref)
+        common = sorted(fast.keys() & ref.keys())
+        np.testing.assert_allclose(np.stack([fast[k] for k in common]), np.stack([ref[k] for k in common]),
+                                   rtol=1e-6, atol=1e-6)
+
+
+def test_each_camera_is_depth_sorted_in_the_torch_order(office):
+    """Per camera, the numba pairs come in the order the torch path's global stable depth sort gives that camera:
+    binning is a stable sort by (camera, tile), so every tile then sees the same pairs in the same order."""
+    scene, cam, poses = office
+    r = TorchSplatRenderer(scene, cam, RenderParams())
+    fast, ref = r._project_numba(poses[:4]), r._project(poses[:4])
+    assert bool((fast[0][1:] >= fast[0][:-1]).all())  # cameras one after the other
+    for b in range(4):
+        f_g, r_g = fast[1][fast[0] == b], ref[1][ref[0] == b]
+        z = fast[4][fast[0] == b]
+        assert bool((z[1:] >= z[:-1]).all())
+        if torch.equal(torch.sort(f_g).values, torch.sort(r_g).values):  # same visible set (no culling-edge flip)
+            assert torch.equal(f_g, r_g)
+
+
+def test_renders_match_the_torch_projection(office):
+    scene, cam, poses = office
+    ch = torch.as_tensor(np.random.default_rng(3).normal(size=(scene.num_gaussians, 1)), dtype=torch.float32)
+    fast = TorchSplatRenderer(scene, cam, RenderParams())
+    ref = TorchSplatRenderer(scene, cam, RenderParams())
+    ref._project_fn = ref._project  # the torch projection, the same numba binning and compositing
+    out, expected = fast.render(poses[:8], ch), ref.render(poses[:8], ch)
+    assert expected.alpha.mean() > 0.9
+    assert_outputs_close(out, expected)
+
+
+@pytest.mark.parametrize("sh_degree", [0, 2])
+def test_random_scene_with_view_dependent_colour(sh_degree):
+    scene = random_scene(400, seed=7, sh_degree=sh_degree)
+    poses = torch.eye(4).repeat(3, 1, 1)
+    poses[:, :3, 3] = torch.tensor([[0.0, 0.0, 0.0], [0.3, -0.2, 0.5], [-0.4, 0.1, -0.3]])
+    fast = TorchSplatRenderer(scene, CAM, RenderParams())
+    ref = TorchSplatRenderer(scene, CAM, RenderParams())
+    ref._project_fn = ref._project
+    ch = torch.as_tensor(np.random.default_rng(4).normal(size=(scene.num_gaussians, 2)), dtype=torch.float32)
+    out, expected = fast.render(poses, ch), ref.render(poses, ch)
+    assert float(expected.alpha.max()) > 0.5
+    assert_outputs_close(out, expected)
+
+
+def test_nothing_in_view_renders_the_background(office):
+    """A camera outside the room looking away sees nothing: the kernel returns no pairs and the render is empty."""
+    scene, cam, _ = office
+    r = TorchSplatRenderer(scene, cam, RenderParams(background=[0.2, 0.3, 0.4]))
+    far = random_poses(cam, 2, scene.bounds_min, scene.bounds_max, seed=1)
+    far[:, :3, 3] += torch.tensor([0.0, 0.0, -500.0])  # 500 m above the ceiling (z down) ...
+    far[:, :3, :3] = torch.tensor([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])  # ... looking up
+    assert r._project_numba(far) is None
+    out = r.render(far)
+    assert float(out.alpha.max()) == 0.0
+    np.testing.assert_allclose(out.rgb.numpy(), np.broadcast_to([0.2, 0.3, 0.4], out.rgb.shape), atol=1e-7)
+
+
+def test_torch_compositor_keeps_the_torch_projection(office):
+    scene, cam, _ = office
+    r = TorchSplatRenderer(scene, cam, RenderParams(cpu_compositor="torch"))
+    assert r._project_fn == r._project and r._numba_bin is None
