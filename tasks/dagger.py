@@ -11,7 +11,6 @@ are flown by the policy alone and only counted: the round's closed-loop goal rat
 from __future__ import annotations
 
 import dataclasses
-import shutil
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -69,14 +68,6 @@ def dagger_task(scene: GaussianScene, query: str, centroid: np.ndarray, scores: 
     return EvalTask(scene, query, centroid, scores, loc.points)
 
 
-def _expert_params(expert: MPCParams, d: DaggerParams) -> MPCParams:
-    """The round's MPC: expert.codegen on if dagger.expert_codegen asks and expert.compiler is found (the compiled QP
-    data give the virtual machine's labels bit for bit, only faster), else as configured."""
-    if d.expert_codegen and not expert.codegen and expert.solver == "sqp_hpipm" and shutil.which(expert.compiler):
-        return dataclasses.replace(expert, codegen=True)
-    return expert
-
-
 def _fly_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
     """Fly, relabel, write rollouts.npz (the rollout stage's layout: `tasks.rollouts.load_rollouts`)."""
     from singer_core.control import ExpertMap, MPCExpert, TreeExpert
@@ -123,9 +114,9 @@ def _fly_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
         return out
 
     t0 = time.perf_counter()
-    mpc_params = _expert_params(inp["expert"], d)
     with CASADI_LOCK:  # the MPC is built (and, for β > 0, solved) under the lock: CasADi is not thread-safe
-        expert = TreeExpert(inp["tree_expert"], MPCExpert(mpc_params, inp["drone"]), inp["trajectory"])
+        mpc = MPCExpert(inp["expert"], inp["drone"])
+        expert = TreeExpert(inp["tree_expert"], mpc, inp["trajectory"])
     experts = ExpertController(expert, {(sc.name, query): tree}, inp["sim"].collision_min_opacity)
     def mixed(a: int) -> MixedController:
         return MixedController(runtime, experts, beta, seed=coin_seed + a)
@@ -151,7 +142,7 @@ def _fly_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
     summary = {**batch.stats, "round": k, "beta": beta, "outcomes": outcomes,
                "held_out_goal_rate": float(np.mean(goal)) if goal else None, "held_out_flights": len(held),
                "held_out_collision_rate": float(np.mean([t.outcome == "collision" for t in held])) if held else None,
-               "fly_s": round(fly_s, 2), "relabel_s": round(relabel_s, 2), "expert_codegen": mpc_params.codegen,
+               "fly_s": round(fly_s, 2), "relabel_s": round(relabel_s, 2), "expert_codegen": mpc.compiled,
                "relabel_ms_per_label": round(1e3 * relabel_s / batch.stats["labels"], 2) if batch.stats["labels"] else None}
     summary["mlflow_run_id"] = _log_round(ctx, n, summary)
     return summary

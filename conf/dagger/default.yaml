@@ -7,7 +7,4 @@ beta: [0.0]          # per round: share of control steps flown on the expert's c
 batch_size: 8        # flights flown in lockstep (one batched render per step)
 epochs_history: 0    # epochs of the history stage per round, warm-started from the previous round
 epochs_command: 10   # epochs of the command stage per round, warm-started from the previous round
-expert_codegen: true # the round's tree expert with expert.codegen on where expert.compiler is found: bit-identical
-                     # labels, ~1.4x faster a label (benchmarks/bench_relabel.py); the first build compiles ~20 s, then
-                     # cached. false: as expert.codegen says. Not in the stage's key
 # window length: the dataset's (dataset.window_s); every shard holds windows of one length

@@ -32,5 +32,5 @@ eval:
   batch_size: 2
   duration_s: 4.0
   video_trials: 1
-dagger:
-  expert_codegen: false  # the suite's DAgger rounds skip the ~20 s compile (codegen's labels: tests/control/test_tree_expert.py)
+expert:
+  codegen: false  # the suite skips the ~20 s compile per artifacts root (codegen's solves: tests/control/test_mpc.py)

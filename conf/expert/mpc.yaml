@@ -16,7 +16,8 @@ qp_max_iter: 50            # HPIPM interior-point iterations per QP (warm-starte
 ipopt_max_iter: 100        # IPOPT iteration cap (reference solver)
 ipopt_tol: 1.0e-8          # IPOPT convergence tolerance
 ipopt_mu_init: 0.1         # IPOPT initial barrier parameter (warm-started solves)
-codegen: false             # true: QP data as compiled C (~15% faster solves; first build ~15 s, then cached)
+codegen: true              # QP data as compiled C where `compiler` is found (same solves, 2.4x faster: 2.66 -> 1.12 ms,
+                           # benchmarks/bench_mpc.py); first build ~15-20 s, then cached. Without gcc: the VM, one warning
 codegen_flags: [-O1]       # -O2 evaluates ~15% faster than -O1 but takes ~2x longer to compile
 compiler: gcc              # C compiler executable for codegen
 cache_dir: ""              # compiled-library cache; empty = <system temp dir>/singer_mpc_codegen

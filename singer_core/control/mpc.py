@@ -27,9 +27,11 @@ from __future__ import annotations
 import hashlib
 import math
 import os
+import shutil
 import subprocess
 import tempfile
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
@@ -134,6 +136,21 @@ def _build(params: MPCParams, drone: DroneParams, n: int) -> tuple[ca.SX, ca.SX,
     return w, p, ca.vertcat(*res), ca.vertcat(*gaps)
 
 
+_WARNED_NO_COMPILER: set[str] = set()
+
+
+def _compiler_found(compiler: str) -> bool:
+    """Whether expert.codegen can run: the compiler is on PATH. Warns once per compiler name when it is not."""
+    if shutil.which(compiler):
+        return True
+    if compiler not in _WARNED_NO_COMPILER:
+        _WARNED_NO_COMPILER.add(compiler)
+        warnings.warn(f"expert.codegen: compiler '{compiler}' not found on PATH; the MPC runs on CasADi's virtual "
+                      "machine (same solves, ~2.4x slower). Install it, or set expert.compiler / expert.codegen=false",
+                      stacklevel=3)
+    return False
+
+
 def _compile(fn: ca.Function, params: MPCParams) -> ca.Function:
     """Generate C for fn, compile it into the cache (atomic rename) unless present, and load it."""
     cg = ca.CodeGenerator(fn.name(), {"with_header": False})
@@ -192,10 +209,12 @@ class MPCExpert:
         self._ubw = np.tile(np.r_[drone.u_max, np.full(STATE_DIM, np.inf)], n)
         self._lbw_dm, self._ubw_dm = ca.DM(self._lbw), ca.DM(self._ubw)
         cost = 0.5 * ca.sumsqr(r)
+        self.compiled = False  # whether the QP data run as compiled C (expert.codegen, sqp_hpipm only)
         if params.solver == "sqp_hpipm":
             jac_r, jac_g = ca.jacobian(r, w), ca.jacobian(g, w)
             qp_data = ca.Function("mpc_qp_data", [w, p], [jac_r.T @ jac_r, jac_r.T @ r, jac_g, g, cost])
-            self._qp_data = _compile(qp_data, params) if params.codegen else qp_data
+            self.compiled = params.codegen and _compiler_found(params.compiler)
+            self._qp_data = _compile(qp_data, params) if self.compiled else qp_data
             opts = {
                 "N": n, "nx": [0] + [STATE_DIM] * n, "nu": [INPUT_DIM] * n + [0], "ng": [0] * (n + 1),
                 "inf": _HPIPM_INF, "hpipm": {"mode": params.qp_mode, "iter_max": params.qp_max_iter},

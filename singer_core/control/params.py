@@ -33,7 +33,9 @@ class MPCParams:
     sqp_require_convergence: count a solve whose last step is above sqp_step_tol as failed
     qp_mode: HPIPM mode: speed_abs | speed | balance | robust; qp_max_iter: HPIPM iteration cap
     ipopt_max_iter, ipopt_tol, ipopt_mu_init: IPOPT iteration cap, tolerance, initial barrier
-    codegen: compile the QP-data function to C (gcc) and load it; off uses CasADi's virtual machine
+    codegen: compile the QP-data function to C and load it where `compiler` is found on PATH (the solves are
+        bit-identical to CasADi's virtual machine, ~2.4x faster); without the compiler the virtual machine runs,
+        with one warning. false: always the virtual machine
     codegen_flags: compiler flags, e.g. ["-O1"]; compiler: compiler executable
     cache_dir: directory for compiled libraries (keyed by a source hash); empty = the temp dir
     max_tracking_error: m; a rollout that strays farther than this from its reference is

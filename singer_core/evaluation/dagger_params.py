@@ -24,9 +24,6 @@ class DaggerParams:
         expert's command is applied instead of the policy's (1: expert flights, 0: the policy's own states)
     batch_size: flights flown in lockstep (one batched render per step)
     epochs_history / epochs_command: epochs of each training stage per round, warm-started from round k-1
-    expert_codegen: the round's tree expert (its flights at β > 0 and the relabelling) evaluates the MPC's QP data
-        as compiled C (expert.codegen) whatever expert.codegen says, where expert.compiler is found; the labels are
-        bit-identical to the virtual machine's, so it is no part of the stage's key
     The windows are the dataset's (dataset.window_s): the shards take one window length.
     """
 
@@ -37,7 +34,6 @@ class DaggerParams:
     batch_size: int = 8
     epochs_history: int = 0
     epochs_command: int = 10
-    expert_codegen: bool = True
 
     def __post_init__(self) -> None:
         for key in ("rounds", "held_out", "epochs_history", "epochs_command"):

@@ -180,6 +180,7 @@ def test_codegen_agrees_with_virtual_machine_and_caches(
 ) -> None:
     small = dataclasses.replace(params, horizon_s=0.25, cache_dir=str(tmp_path))
     plain, compiled = MPCExpert(small, drone), MPCExpert(dataclasses.replace(small, codegen=True), drone)
+    assert compiled.compiled and not plain.compiled
     libs = sorted(tmp_path.glob("*.so"))
     assert len(libs) == 1
     x_ref, u_ref = traj.window(10, plain.horizon)
@@ -192,7 +193,27 @@ def test_codegen_agrees_with_virtual_machine_and_caches(
     assert sorted(tmp_path.glob("*.so")) == libs and libs[0].stat().st_mtime_ns == mtime
 
 
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc for code generation")
 def test_codegen_failure_says_what_to_do(params: MPCParams, drone: DroneParams, tmp_path: Path) -> None:
-    bad = dataclasses.replace(params, horizon_s=0.1, codegen=True, compiler="no-such-cc", cache_dir=str(tmp_path))
+    bad = dataclasses.replace(params, horizon_s=0.1, codegen=True, codegen_flags=["-fno-such-flag"],
+                              cache_dir=str(tmp_path))
     with pytest.raises(MPCError, match="expert.codegen=false"):
         MPCExpert(bad, drone)
+
+
+def test_codegen_without_the_compiler_warns_and_solves_on_the_vm(
+    params: MPCParams, drone: DroneParams, traj: Trajectory, tmp_path: Path
+) -> None:
+    """expert.codegen is on by default: a machine without the compiler still flies, on CasADi's virtual machine,
+    with one warning that names the compiler and what to do."""
+    small = dataclasses.replace(params, horizon_s=0.25, cache_dir=str(tmp_path))
+    no_cc = dataclasses.replace(small, codegen=True, compiler="no-such-cc")
+    with pytest.warns(UserWarning, match="'no-such-cc' not found.*expert.codegen=false"):
+        fallback = MPCExpert(no_cc, drone)
+    plain = MPCExpert(small, drone)
+    assert not fallback.compiled and not plain.compiled and not list(tmp_path.glob("*.so"))
+    x_ref, u_ref = traj.window(10, plain.horizon)
+    x0 = traj.x_ref[10] + 0.05
+    _, u_a, _ = plain.solve(plain.initialize_state(), x0, x_ref, u_ref, drone.theta)
+    _, u_b, _ = fallback.solve(fallback.initialize_state(), x0, x_ref, u_ref, drone.theta)
+    np.testing.assert_array_equal(u_a, u_b)

@@ -202,7 +202,7 @@ def test_fast_relabel_is_the_pre_speed_up_path_bit_for_bit(expert, emap, drone):
 
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc for code generation")
 def test_relabel_with_compiled_qp_data_is_bit_identical(expert, emap, drone, tmp_path):
-    """dagger.expert_codegen relabels with the MPC's QP data compiled: the labels are the virtual machine's exactly
+    """expert.codegen (on by default) relabels with the MPC's QP data compiled: the labels are the virtual machine's exactly
     (a 0.5 s horizon keeps the compile short)."""
     short = dataclasses.replace(expert.mpc.params, horizon_s=0.5, cache_dir=str(tmp_path))
     vm, cg = (TreeExpert(expert.params, MPCExpert(dataclasses.replace(short, codegen=c), drone), expert.trajectory)

@@ -3,9 +3,6 @@ round, and round k flies round k-1's export while the evaluation flies the last 
 
 from __future__ import annotations
 
-import dataclasses
-import shutil
-
 import pytest
 
 from flows.config import load_config
@@ -74,18 +71,12 @@ def test_an_upstream_change_changes_every_rounds_keys(plans):
     assert {n.key for n in beta.dagger[1].fly}.isdisjoint(n.key for n in p2.dagger[1].fly)
 
 
-def test_expert_codegen_is_how_the_expert_runs_in_no_key(plans):
-    """dagger.expert_codegen compiles the round's QP data (labels bit-identical: tests/control/test_tree_expert.py),
-    so no key reads it; without the compiler the expert runs as configured."""
-    from tasks.dagger import _expert_params
-
-    off = make_plan(load_config([*QUICK, "dagger.rounds=1", "dagger.expert_codegen=false"]))
-    assert keys(off) == keys(plans[1])
-    cfg = load_config(QUICK)
-    assert cfg.dagger.expert_codegen and not cfg.expert.codegen
-    on = _expert_params(cfg.expert, cfg.dagger)
-    assert on.codegen is (shutil.which(cfg.expert.compiler) is not None)
-    assert on == dataclasses.replace(cfg.expert, codegen=on.codegen)  # nothing else changes
-    assert _expert_params(cfg.expert, dataclasses.replace(cfg.dagger, expert_codegen=False)) == cfg.expert
-    no_cc = dataclasses.replace(cfg.expert, compiler="no-such-cc")
-    assert _expert_params(no_cc, cfg.dagger) == no_cc
+def test_how_the_expert_is_compiled_is_in_no_key(plans):
+    """expert.codegen, its compiler, flags and cache only say how the MPC is evaluated (the solves are bit-identical:
+    tests/control/test_mpc.py, tests/control/test_tree_expert.py), so no stage key reads them: rollouts, DAgger and
+    the evaluation's expert rung keep their keys whether or not the machine compiles."""
+    assert load_config(QUICK).expert.codegen
+    how = make_plan(load_config([*QUICK, "dagger.rounds=1", "expert.codegen=false", "expert.compiler=clang",
+                                 "expert.codegen_flags=[-O2]", "expert.cache_dir=/nonexistent-dagger-plan/cc"]))
+    assert keys(how) == keys(plans[1])
+    assert {n.name for n in plans[1].nodes()} >= {"rollouts", "dagger_fly", "evaluate_split"}
