@@ -63,6 +63,7 @@ eval:
         - {scene: warehouse, query: the fork-lift}
         - {scene: park, query: the garden bench}
 dagger:
-  rounds: 1          # one round on the policy's own flights (quick preset: easy 25% -> 95% goal, docs/flight.md)
+  rounds: 2          # two rounds on the policy's own flights: on fixed trials easy 58 -> 83 %, collisions 33 -> 17 % over
+                     # one round (docs/flight.md); medium and hard did not move
   starts: 12         # flights per training target (144 in all, ~25k expert labels): 4 a target gave easy 38 %, 12 give 71 %
   held_out: 2        # the round's own goal rate, per target
