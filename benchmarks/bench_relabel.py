@@ -4,7 +4,7 @@
 
 "before" is the code as it was before the fast-relabel branch: its SQP loop (numpy round trips, keyword calls) and
 speed profile (numpy scalars), verbatim below and swapped in by `legacy_path`, on CasADi's virtual machine
-(expert.codegen false, the default). "after (VM)" is today's code with the same settings; "after" adds compiled QP
+(expert.codegen false). "after (VM)" is today's code with the same settings; "after" adds compiled QP
 data, as `dagger_fly` builds its expert (expert.codegen, on by default). The variants run interleaved, `--repeats` times
 (median), so a load that changes during the run hits each alike; wall and process CPU time are both printed, with
 the machine, its cores and the load average. Labels are compared: nodes, success and fallbacks must be equal, the
