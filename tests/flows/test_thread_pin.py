@@ -28,49 +28,36 @@ def test_a_pinned_stage_restores_the_count_for_the_next_stage_on_its_thread():
 
 
 def test_blocks_in_two_threads_each_keep_their_count_throughout():
-    """torch's count is process-wide: a block must not see it changed by another thread's block starting or ending.
-    Two blocks of 1 thread overlap (the first ends while the second runs); a block of 2 threads waits for them."""
-    import threading
+    """The count is per thread: a block in another thread starting, setting another count and ending (restoring the
+    process default) changes nothing for a block still running, even one on a thread that was fresh when it began."""
     import time
 
-    default = torch.get_num_threads()
     seen: dict[str, list[int]] = {"a": [], "b": [], "c": []}
-    order: list[str] = []
-    b_started, a_done = threading.Event(), threading.Event()
 
-    def block(name: str, n: int, hold: float, started: threading.Event | None = None) -> None:
+    def block(name: str, n: int, start: float, hold: float) -> None:
+        time.sleep(start)
         with torch_threads(n):
-            order.append(f"{name} in")
-            if started:
-                started.set()
             end = time.monotonic() + hold
             while time.monotonic() < end:
+                x = torch.randn(128, 128)
+                (x @ x).sum()  # a parallel region inside the block
                 seen[name].append(torch.get_num_threads())
-                time.sleep(0.01)
-            order.append(f"{name} out")
+                time.sleep(0.005)
 
-    def a() -> None:
-        block("a", 1, 0.3)
-        a_done.set()
-
-    with ThreadPoolExecutor(max_workers=3) as pool:
-        fa = pool.submit(a)
-        time.sleep(0.05)
-        fb = pool.submit(block, "b", 1, 0.6, b_started)  # overlaps a, outlives it
-        b_started.wait(5)
-        fc = pool.submit(block, "c", 2, 0.1)  # another count: waits for both
-        for f in (fa, fb, fc):
+    default = torch.get_num_threads()
+    with ThreadPoolExecutor(max_workers=3) as pool:  # fresh pool threads, as Prefect's are at the first stage
+        futures = [pool.submit(block, "a", 1, 0.0, 0.5), pool.submit(block, "b", 2, 0.1, 0.2),
+                   pool.submit(block, "c", 1, 0.15, 0.5)]  # b ends (restoring) while a and c still run
+        for f in futures:
             f.result(timeout=10)
-    assert a_done.is_set()
-    assert set(seen["a"]) == {1} and set(seen["b"]) == {1} and set(seen["c"]) == {2}  # b kept 1 after a ended
-    assert order.index("c in") > order.index("b out") > order.index("a out")
+    assert set(seen["a"]) == {1} and set(seen["b"]) == {2} and set(seen["c"]) == {1}
     assert torch.get_num_threads() == default
 
 
-def test_a_nested_block_keeps_the_outer_count():
+def test_a_nested_block_sets_its_count_and_gives_the_outer_one_back():
     default = torch.get_num_threads()
     with torch_threads(1):
-        with torch_threads(2):  # same thread: waiting for itself would deadlock
-            assert torch.get_num_threads() == 1
+        with torch_threads(2):
+            assert torch.get_num_threads() == 2
         assert torch.get_num_threads() == 1
     assert torch.get_num_threads() == default
