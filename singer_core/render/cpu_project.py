@@ -127,7 +127,7 @@ def project(
 ):
     """`TorchSplatRenderer._project`'s visible pairs from the numba kernel (CPU float32 tensors in and out):
     (bidx, gidx, u, v, z, conic [M, 3], rx, ry), or None when nothing is visible."""
-    idx, vals, _ = _project_all(poses.contiguous().numpy(), means.numpy(), covs6.numpy(), extend.numpy(),
+    idx, vals, _ = _project_all(poses.detach().contiguous().numpy(), means.numpy(), covs6.numpy(), extend.numpy(),
                                 ext_sigma.numpy(), intr, size)
     if idx.shape[0] == 0:
         return None

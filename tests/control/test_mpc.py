@@ -202,10 +202,13 @@ def test_codegen_failure_says_what_to_do(params: MPCParams, drone: DroneParams, 
 
 
 def test_codegen_without_the_compiler_warns_and_solves_on_the_vm(
-    params: MPCParams, drone: DroneParams, traj: Trajectory, tmp_path: Path
+    params: MPCParams, drone: DroneParams, traj: Trajectory, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """expert.codegen is on by default: a machine without the compiler still flies, on CasADi's virtual machine,
     with one warning that names the compiler and what to do."""
+    from singer_core.control import mpc
+
+    monkeypatch.setattr(mpc, "_WARNED_NO_COMPILER", set())  # warned once per process: this test may not be first
     small = dataclasses.replace(params, horizon_s=0.25, cache_dir=str(tmp_path))
     no_cc = dataclasses.replace(small, codegen=True, compiler="no-such-cc")
     with pytest.warns(UserWarning, match="'no-such-cc' not found.*expert.codegen=false"):
