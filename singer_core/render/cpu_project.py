@@ -8,10 +8,9 @@ in registers and writes only the visible ones (~15 % of the pairs indoors).
 
 The arithmetic is the torch projection's, op for op in float32 (camera coordinates as a 3-term dot product of
 R^T's rows, the Jacobian with gsplat's tangent clamp, the 2D covariance J Sigma J^T + eps2d, per-axis radii,
-the conic). What may differ is the rounding of the two matrix products (torch hands them to BLAS, which may
-fuse multiply-adds and orders its sums its own way): ~1 ulp on u, v, z and the conic, and a pair on a culling
-edge may flip. tests/render/test_numba_projection.py checks the two agree and the renders stay within the
-compositor tests' tolerance.
+the conic). On the project's CPU box the two agree bit for bit (pairs, values, renders). Another BLAS could round
+the torch path's two matrix products differently (~1 ulp, and a pair on a culling edge may flip), so
+tests/render/test_numba_projection.py allows that much.
 
 Order: the visible pairs of each camera are sorted by depth (stable, so equal depths keep Gaussian order), cameras
 one after the other. The torch path sorts all cameras' pairs together; binning groups pairs by (camera, tile)
@@ -30,13 +29,13 @@ from singer_core.render.cpu_composite import _jit
 def _project_all(
     poses: np.ndarray, means: np.ndarray, covs: np.ndarray, extend: np.ndarray, ext_sigma: np.ndarray,
     intr: np.ndarray, size: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """poses [B, 4, 4] world-from-camera; means [N, 3]; covs [N, 6] (xx, xy, xz, yy, yz, zz); extend, ext_sigma [N];
     intr: float32 [fx, fy, cx, cy, near, far, kx, ky, sqrt_eps, eps2d, lim_x0, lim_x1, lim_y0, lim_y1];
     size: float32 [width, height].
 
-    Returns (idx [M, 2] int64: camera, Gaussian; vals [M, 8] float32: u, v, z, conic a, b, c, rx, ry; counts [B]),
-    each camera's pairs depth-sorted.
+    Returns (idx [M, 2] int64: camera, Gaussian; vals [M, 8] float32: u, v, z, conic a, b, c, rx, ry), cameras in
+    order, each camera's pairs depth-sorted.
     """
     n_cam, n = poses.shape[0], means.shape[0]
     fx, fy, cx, cy, near, far = intr[0], intr[1], intr[2], intr[3], intr[4], intr[5]
@@ -46,7 +45,6 @@ def _project_all(
     zero, one = np.float32(0.0), np.float32(1.0)
     idx_all = np.empty((n_cam * n, 2), np.int64)
     vals_all = np.empty((n_cam * n, 8), np.float32)
-    counts = np.zeros(n_cam, np.int64)
     g_buf = np.empty(n, np.int64)
     v_buf = np.empty((n, 8), np.float32)
     z_buf = np.empty(n, np.float32)
@@ -117,8 +115,7 @@ def _project_all(
             for f in range(8):
                 vals_all[out, f] = v_buf[j, f]
             out += 1
-        counts[b] = m
-    return idx_all[:out], vals_all[:out], counts
+    return idx_all[:out], vals_all[:out]
 
 
 def project(
@@ -127,7 +124,7 @@ def project(
 ):
     """`TorchSplatRenderer._project`'s visible pairs from the numba kernel (CPU float32 tensors in and out):
     (bidx, gidx, u, v, z, conic [M, 3], rx, ry), or None when nothing is visible."""
-    idx, vals, _ = _project_all(poses.detach().contiguous().numpy(), means.numpy(), covs6.numpy(), extend.numpy(),
+    idx, vals = _project_all(poses.detach().contiguous().numpy(), means.numpy(), covs6.numpy(), extend.numpy(),
                                 ext_sigma.numpy(), intr, size)
     if idx.shape[0] == 0:
         return None

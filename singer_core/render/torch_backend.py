@@ -132,7 +132,7 @@ class TorchSplatRenderer:
         self._kx = self.fx * math.sqrt(1.0 + max(self._lim_x) ** 2)
         self._ky = self.fy * math.sqrt(1.0 + max(self._lim_y) ** 2)
         self._sqrt_eps = math.sqrt(params.eps2d)
-        if self._project_fn != self._project:  # the numba projection's inputs, float32 as torch rounds them
+        if self._numba_bin is not None:  # the numba projection's inputs, float32 as torch rounds them
             self._covs6 = self.covs[:, [0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]].contiguous()
             self._intr = np.array([self.fx, self.fy, self.cx, self.cy, self.near, self.far, self._kx, self._ky,
                                    self._sqrt_eps, params.eps2d, *self._lim_x, *self._lim_y], np.float32)

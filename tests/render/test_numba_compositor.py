@@ -17,9 +17,8 @@ import torch
 from singer_core.errors import ConfigError
 from singer_core.geometry import quat_from_euler
 from singer_core.render import CameraParams, RenderParams, TorchSplatRenderer, cpu_composite
-from singer_core.scene import build_scene
 from singer_core.scene.gaussian_scene import rgb_to_sh_dc
-from tests.configs import load_group, scene_spec
+from tests.configs import load_group
 from tests.render.test_torch_backend import CAM, make_scene, random_scene
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
@@ -52,14 +51,6 @@ def random_poses(cam: CameraParams, n: int, lo, hi, seed: int) -> torch.Tensor:
     pos = lo + (0.2 + 0.6 * rng.random((n, 3))) * (hi - lo)
     quat = quat_from_euler(rng.normal(0, 0.1, n), rng.normal(0, 0.1, n), rng.uniform(-np.pi, np.pi, n))
     return torch.as_tensor(cam.world_from_camera(pos, quat), dtype=torch.float32)
-
-
-@pytest.fixture(scope="module")
-def office():
-    """The shipped office (56k Gaussians), the policy camera and 16 poses inside it."""
-    scene = build_scene(scene_spec("office"))
-    cam = load_group(CameraParams, "camera/policy")
-    return scene, cam, random_poses(cam, 16, scene.bounds_min, scene.bounds_max, seed=0)
 
 
 # --- parity with the torch compositor -----------------------------------------------------------

@@ -11,19 +11,9 @@ import numpy as np
 import pytest
 import torch
 
-from singer_core.render import CameraParams, RenderParams, TorchSplatRenderer
-from singer_core.scene import build_scene
-from tests.configs import load_group, scene_spec
+from singer_core.render import RenderParams, TorchSplatRenderer
 from tests.render.test_numba_compositor import assert_outputs_close, random_poses
 from tests.render.test_torch_backend import CAM, random_scene
-
-
-@pytest.fixture(scope="module")
-def office():
-    """The shipped office (56k Gaussians), the policy camera and 16 poses inside it."""
-    scene = build_scene(scene_spec("office"))
-    cam = load_group(CameraParams, "camera/policy")
-    return scene, cam, random_poses(cam, 16, scene.bounds_min, scene.bounds_max, seed=0)
 
 
 def by_pair(proj) -> dict[tuple[int, int], np.ndarray]:
