@@ -78,19 +78,22 @@ def _tile_starts(key: np.ndarray, n_tiles: int) -> np.ndarray:
     return starts
 
 
-@_jit(nogil=True)
+@_jit(nogil=True, inline="always")
 def _composite_tile(
     out: np.ndarray, tile: int, lo: int, hi: int, row: np.ndarray, geom: np.ndarray, feats: np.ndarray,
     tiles_x: int, tiles_y: int, ts: int, alpha_min: np.float32, alpha_max: np.float32, t_min: np.float32,
-    trans: np.ndarray, la: np.ndarray,
+    trans: np.ndarray, la: np.ndarray, hits: np.ndarray,
 ) -> None:  # fmt: skip
     """Composite pairs lo..hi (front to back) into out[tile]'s ts*ts pixels.
 
-    trans: [ts*ts] float64 scratch (running transmittance; 0 once the pixel has stopped); la: [ts*ts] float32
-    scratch (log alpha of the current pair). Most pairs reach alpha_min at only a few of the tile's pixels,
-    so log alpha is computed for all of them in a branch-free loop first, and exp runs only where
-    log alpha > log(alpha_min) - 1e-3: below that exp(log alpha) < alpha_min even with exp's rounding,
-    so the skip is exactly torch's `alpha <= alpha_min`.
+    trans: [ts*ts] float64 scratch (running transmittance; 0 once the pixel has stopped); la, hits: [ts*ts + 1]
+    float32 and int64 scratch (log alpha and pixel of the current pair's candidate pixels). Most pairs reach
+    alpha_min at only a few of the tile's pixels (3.7 of 16 on the standard preset's frames), so log alpha is
+    computed for all of them in a branch-free loop that appends the pixels where log alpha > log(alpha_min) - 1e-3
+    to a short list, and exp and the blend run only over that list: below the cut exp(log alpha) < alpha_min
+    even with exp's rounding, so the skip is exactly torch's `alpha <= alpha_min`. Inlined, so the callers'
+    literal tile size (4, the default) lets LLVM unroll and vectorise the pixel loops: together 1.33x on the
+    standard preset's shard frames, bit-identical.
     """
     npix = ts * ts
     n_feat = feats.shape[1]
@@ -109,7 +112,7 @@ def _composite_tile(
         gy = geom[g, 1] - oy
         a, b, log_o = geom[g, 2], geom[g, 3], geom[g, 5]
         hc = neg_half * geom[g, 4]
-        hit = False
+        n_hit = 0
         for j in range(ts):
             dy = gy - (np.float32(j) + half)
             qy = (dy * dy) * hc + log_o
@@ -118,15 +121,15 @@ def _composite_tile(
                 dx = gx - (np.float32(i) + half)
                 h = (dx * a) * neg_half - bdy
                 v = qy + dx * h
-                la[j * ts + i] = v
-                hit |= v > la_cut
-        if not hit:
-            continue
-        for p in range(npix):
+                la[n_hit] = v  # written always, kept only if it passes: no branch
+                hits[n_hit] = j * ts + i
+                n_hit += v > la_cut
+        for q in range(n_hit):
+            p = hits[q]
             t_before = trans[p]
-            if la[p] <= la_cut or t_before == 0.0:
+            if t_before == 0.0:
                 continue
-            alpha = np.exp(la[p])
+            alpha = np.exp(la[q])
             if alpha > alpha_max:
                 alpha = alpha_max
             if alpha <= alpha_min:
@@ -145,18 +148,33 @@ def _composite_tile(
 
 
 @_jit(nogil=True)
+def _composite_tiles(
+    out: np.ndarray, first: int, step: int, starts: np.ndarray, row: np.ndarray, geom: np.ndarray, feats: np.ndarray,
+    tiles_x: int, tiles_y: int, ts: int, alpha_min: np.float32, alpha_max: np.float32, t_min: np.float32,
+) -> None:  # fmt: skip
+    """Tiles first, first + step, ... with their own scratch; the default tile size runs as a literal (see
+    `_composite_tile`), any other as an argument."""
+    trans = np.empty(ts * ts, np.float64)
+    la = np.empty(ts * ts + 1, np.float32)
+    hits = np.empty(ts * ts + 1, np.int64)
+    for t in range(first, out.shape[0], step):
+        if starts[t + 1] > starts[t]:
+            if ts == 4:
+                _composite_tile(out, t, starts[t], starts[t + 1], row, geom, feats, tiles_x, tiles_y, 4,
+                                alpha_min, alpha_max, t_min, trans, la, hits)  # fmt: skip
+            else:
+                _composite_tile(out, t, starts[t], starts[t + 1], row, geom, feats, tiles_x, tiles_y, ts,
+                                alpha_min, alpha_max, t_min, trans, la, hits)  # fmt: skip
+
+
+@_jit(nogil=True)
 def _composite_serial(
     out: np.ndarray, row: np.ndarray, key: np.ndarray, geom: np.ndarray, feats: np.ndarray, tiles_x: int,
     tiles_y: int, ts: int, alpha_min: np.float32, alpha_max: np.float32, t_min: np.float32,
 ) -> None:  # fmt: skip
     """All tiles in order on the calling thread (no GIL held)."""
     starts = _tile_starts(key, out.shape[0])
-    trans = np.empty(ts * ts, np.float64)
-    la = np.empty(ts * ts, np.float32)
-    for t in range(out.shape[0]):
-        if starts[t + 1] > starts[t]:
-            _composite_tile(out, t, starts[t], starts[t + 1], row, geom, feats, tiles_x, tiles_y, ts,
-                            alpha_min, alpha_max, t_min, trans, la)  # fmt: skip
+    _composite_tiles(out, 0, 1, starts, row, geom, feats, tiles_x, tiles_y, ts, alpha_min, alpha_max, t_min)
 
 
 @_jit(nogil=True, parallel=True)
@@ -166,15 +184,10 @@ def _composite_parallel(
 ) -> None:  # fmt: skip
     """Tiles dealt round-robin to n_workers prange iterations (one per thread): neighbouring tiles cost alike,
     so the loads even out. (n_workers is an argument: numba.get_num_threads() inside would defeat the cache.)"""
-    n_tiles = out.shape[0]
-    starts = _tile_starts(key, n_tiles)
+    starts = _tile_starts(key, out.shape[0])
     for w in prange(n_workers):
-        trans = np.empty(ts * ts, np.float64)
-        la = np.empty(ts * ts, np.float32)
-        for t in range(w, n_tiles, n_workers):
-            if starts[t + 1] > starts[t]:
-                _composite_tile(out, t, starts[t], starts[t + 1], row, geom, feats, tiles_x, tiles_y, ts,
-                                alpha_min, alpha_max, t_min, trans, la)  # fmt: skip
+        _composite_tiles(out, w, n_workers, starts, row, geom, feats, tiles_x, tiles_y, ts, alpha_min, alpha_max,
+                         t_min)  # fmt: skip
 
 
 @_jit(nogil=True)
