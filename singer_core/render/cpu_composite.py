@@ -46,6 +46,7 @@ import numba
 import numpy as np
 import torch
 from numba import prange
+from numba.cpython.unsafe.numbers import trailing_zeros  # count of trailing zero bits (LLVM cttz)
 
 _PARALLEL_LOCK = threading.Lock()  # one parallel launch at a time per process (see the module docstring)
 
@@ -82,18 +83,18 @@ def _tile_starts(key: np.ndarray, n_tiles: int) -> np.ndarray:
 def _composite_tile(
     out: np.ndarray, tile: int, lo: int, hi: int, row: np.ndarray, geom: np.ndarray, feats: np.ndarray,
     tiles_x: int, tiles_y: int, ts: int, alpha_min: np.float32, alpha_max: np.float32, t_min: np.float32,
-    trans: np.ndarray, la: np.ndarray, hits: np.ndarray,
+    trans: np.ndarray, la: np.ndarray,
 ) -> None:  # fmt: skip
     """Composite pairs lo..hi (front to back) into out[tile]'s ts*ts pixels.
 
-    trans: [ts*ts] float64 scratch (running transmittance; 0 once the pixel has stopped); la, hits: [ts*ts + 1]
-    float32 and int64 scratch (log alpha and pixel of the current pair's candidate pixels). Most pairs reach
-    alpha_min at only a few of the tile's pixels (3.7 of 16 on the standard preset's frames), so log alpha is
-    computed for all of them in a branch-free loop that appends the pixels where log alpha > log(alpha_min) - 1e-3
-    to a short list, and exp and the blend run only over that list: below the cut exp(log alpha) < alpha_min
-    even with exp's rounding, so the skip is exactly torch's `alpha <= alpha_min`. Inlined, so the callers'
-    literal tile size (4, the default) lets LLVM unroll and vectorise the pixel loops: together 1.33x on the
-    standard preset's shard frames, bit-identical.
+    trans: [ts*ts] float64 scratch (running transmittance; 0 once the pixel has stopped); la: [ts*ts] float32
+    scratch (log alpha of the current pair). Most pairs reach alpha_min at only a few of the tile's pixels (3.7
+    of 16 on the standard preset's frames, none for 40 % of the pairs), so log alpha is computed for a block of
+    up to 64 pixels in a branch-free loop that also sets a bit for each pixel where log alpha > log(alpha_min) -
+    1e-3, and exp and the blend then run only over the set bits: below the cut exp(log alpha) < alpha_min even
+    with exp's rounding, so the skip is exactly torch's `alpha <= alpha_min`. Inlined, so the callers' literal
+    tile size (4, the default) lets LLVM unroll and vectorise the pixel loops: together 1.44x on the standard
+    preset's shard frames, bit-identical (other tile sizes run as fast as before).
     """
     npix = ts * ts
     n_feat = feats.shape[1]
@@ -103,6 +104,7 @@ def _composite_tile(
     la_cut = np.float32(np.log(np.float64(alpha_min)) - 1e-3)
     ox = np.float32((tile % tiles_x) * ts)
     oy = np.float32((tile // tiles_x) % tiles_y * ts)
+    rows = max(1, 64 // ts)  # pixel rows per block: one 64-bit mask each
     for p in range(npix):
         trans[p] = 1.0
     live = npix
@@ -112,37 +114,40 @@ def _composite_tile(
         gy = geom[g, 1] - oy
         a, b, log_o = geom[g, 2], geom[g, 3], geom[g, 5]
         hc = neg_half * geom[g, 4]
-        n_hit = 0
-        for j in range(ts):
-            dy = gy - (np.float32(j) + half)
-            qy = (dy * dy) * hc + log_o
-            bdy = dy * b
-            for i in range(ts):
-                dx = gx - (np.float32(i) + half)
-                h = (dx * a) * neg_half - bdy
-                v = qy + dx * h
-                la[n_hit] = v  # written always, kept only if it passes: no branch
-                hits[n_hit] = j * ts + i
-                n_hit += v > la_cut
-        for q in range(n_hit):
-            p = hits[q]
-            t_before = trans[p]
-            if t_before == 0.0:
-                continue
-            alpha = np.exp(la[q])
-            if alpha > alpha_max:
-                alpha = alpha_max
-            if alpha <= alpha_min:
-                continue
-            t_after = t_before * np.float64(one - alpha)
-            if np.float32(t_after) <= t_min:  # torch's t_after > transmittance_min mask, in float32
-                trans[p] = 0.0
-                live -= 1
-                continue
-            w = np.float32(t_before) * alpha
-            for f in range(n_feat):
-                out[tile, p, f] += w * feats[g, f]
-            trans[p] = t_after
+        for j0 in range(0, ts, rows):
+            first = j0 * ts
+            mask = np.uint64(0)
+            for j in range(j0, min(j0 + rows, ts)):
+                dy = gy - (np.float32(j) + half)
+                qy = (dy * dy) * hc + log_o
+                bdy = dy * b
+                for i in range(ts):
+                    dx = gx - (np.float32(i) + half)
+                    h = (dx * a) * neg_half - bdy
+                    v = qy + dx * h
+                    p = j * ts + i
+                    la[p] = v
+                    mask |= np.uint64(v > la_cut) << np.uint64(p - first)
+            while mask:
+                p = first + trailing_zeros(mask)
+                mask &= mask - np.uint64(1)
+                t_before = trans[p]
+                if t_before == 0.0:
+                    continue
+                alpha = np.exp(la[p])
+                if alpha > alpha_max:
+                    alpha = alpha_max
+                if alpha <= alpha_min:
+                    continue
+                t_after = t_before * np.float64(one - alpha)
+                if np.float32(t_after) <= t_min:  # torch's t_after > transmittance_min mask, in float32
+                    trans[p] = 0.0
+                    live -= 1
+                    continue
+                w = np.float32(t_before) * alpha
+                for f in range(n_feat):
+                    out[tile, p, f] += w * feats[g, f]
+                trans[p] = t_after
         if live == 0:
             break
 
@@ -155,16 +160,15 @@ def _composite_tiles(
     """Tiles first, first + step, ... with their own scratch; the default tile size runs as a literal (see
     `_composite_tile`), any other as an argument."""
     trans = np.empty(ts * ts, np.float64)
-    la = np.empty(ts * ts + 1, np.float32)
-    hits = np.empty(ts * ts + 1, np.int64)
+    la = np.empty(ts * ts, np.float32)
     for t in range(first, out.shape[0], step):
         if starts[t + 1] > starts[t]:
             if ts == 4:
                 _composite_tile(out, t, starts[t], starts[t + 1], row, geom, feats, tiles_x, tiles_y, 4,
-                                alpha_min, alpha_max, t_min, trans, la, hits)  # fmt: skip
+                                alpha_min, alpha_max, t_min, trans, la)  # fmt: skip
             else:
                 _composite_tile(out, t, starts[t], starts[t + 1], row, geom, feats, tiles_x, tiles_y, ts,
-                                alpha_min, alpha_max, t_min, trans, la, hits)  # fmt: skip
+                                alpha_min, alpha_max, t_min, trans, la)  # fmt: skip
 
 
 @_jit(nogil=True)
