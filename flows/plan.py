@@ -112,9 +112,10 @@ class Plan:
         return [n for r in self.dagger for n in r.nodes()]
 
     def training_nodes(self) -> list[Node]:
-        """What the train flow runs: behaviour cloning, the state-input rung's chain (when evaluated), then the DAgger
-        rounds, so `singer train` leaves nothing for the evaluation splits to train on demand."""
-        return [*self.learning, *self.state_learning, *self.dagger_nodes()]
+        """What the train flow runs: behaviour cloning, the DAgger rounds, then the state-input rung's chain (when
+        evaluated; it reads the last round's dataset), so `singer train` leaves nothing for the evaluation splits to
+        train on demand."""
+        return [*self.learning, *self.dagger_nodes(), *self.state_learning]
 
     @property
     def onnx(self) -> Node:
@@ -124,10 +125,13 @@ class Plan:
     @functools.cached_property
     def state_learning(self) -> list[Node]:
         """[state command policy, its ONNX export] when eval.controllers lists policy_state, else []: the command head
-        on the true body-frame goal, trained beside the vision one from the same history encoder and dataset."""
+        on the true body-frame goal, trained from the behaviour-cloned history encoder on the data the evaluated
+        vision policy last trained on (the last DAgger round's aggregate, else the behaviour-cloning dataset), so
+        the two rungs differ only in their goal input and in DAgger's warm start."""
         if "policy_state" not in self.cfg.eval.controllers:
             return []
-        return TR.state_chain_nodes(self.dataset, self.learning[0], self.centroids, self.cfg.train)
+        dataset = self.dagger[-1].dataset if self.dagger else self.dataset
+        return TR.state_chain_nodes(dataset, self.learning[0], self.centroids, self.cfg.train)
 
     @property
     def centroids(self) -> list[tuple[str, str, Node]]:

@@ -42,7 +42,8 @@ def test_one_round_per_target_flight_shard_then_dataset_training_export(plans):
     assert history.upstream["init"] == p0.learning[1].key and history.upstream["dataset"] == r1.dataset.key
     assert command.upstream["history"] == history.key and onnx.upstream["command"] == command.key
     assert p1.onnx is onnx and all(s.upstream["onnx"] == onnx.key for s in p1.evaluation[:-1])
-    assert keys(p0) - keys(p1) == {(n.name, n.key) for n in p0.evaluation}  # only the evaluation moves on
+    # only the evaluation moves on, and the state rung, which trains on the data the evaluated policy last trained on
+    assert keys(p0) - keys(p1) == {(n.name, n.key) for n in [*p0.evaluation, *p0.state_learning]}
 
 
 def test_a_second_round_only_adds_its_nodes_and_chains_on_the_first(plans):
@@ -51,7 +52,7 @@ def test_a_second_round_only_adds_its_nodes_and_chains_on_the_first(plans):
     assert [n.key for n in r1.nodes()] == [n.key for n in p1.dagger[0].nodes()]
     added = keys(p2) - keys(p1)
     assert {(n.name, n.key) for n in r2.nodes()} <= added
-    assert added - {(n.name, n.key) for n in r2.nodes()} == {(n.name, n.key) for n in p2.evaluation}
+    assert added - {(n.name, n.key) for n in r2.nodes()} == {(n.name, n.key) for n in [*p2.evaluation, *p2.state_learning]}
     assert all(f.upstream["onnx"] == r1.learning[-1].key for f in r2.fly)
     assert r2.learning[0].upstream["init"] == r1.learning[1].key
     assert set(r1.dataset.upstream.values()) < set(r2.dataset.upstream.values())  # aggregated: round 1's shards stay

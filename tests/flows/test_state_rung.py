@@ -34,6 +34,25 @@ def test_the_plan_adds_the_state_chain_only_when_the_rung_is_listed(tmp_path):
     assert make_plan(load_config(SMOKE + art + ["eval.duration_s=3.0"])).state_learning[0].key == command.key
 
 
+
+def test_with_dagger_rounds_the_state_chain_trains_on_the_last_rounds_aggregate(tmp_path):
+    """The two rungs see the same data: the state head reads the dataset the evaluated vision policy last trained on,
+    and the train flow runs it after the rounds (nodes run upstream first)."""
+    from flows.config import load_config
+    from flows.plan import make_plan
+
+    art = [f"paths.artifacts={tmp_path}"]
+    bc, two = (make_plan(load_config(SMOKE + art + [f"dagger.rounds={k}"])) for k in (0, 2))
+    command, _ = two.state_learning
+    assert command.upstream["dataset"] == two.dagger[-1].dataset.key != two.dataset.key
+    assert command.upstream["history"] == two.learning[0].key == bc.learning[0].key
+    assert bc.state_learning[0].upstream["dataset"] == bc.dataset.key
+    order = [n.key for n in two.training_nodes()]
+    assert order.index(command.key) > max(order.index(n.key) for n in two.dagger_nodes())
+    upstream_first = {k: i for i, k in enumerate(order)}
+    assert all(upstream_first[u] < upstream_first[n.key] for n in two.training_nodes()
+               for u in n.upstream.values() if u in upstream_first)
+
 def test_the_smoke_pipeline_flies_the_state_rung(smoke_pipeline):
     from flows.config import load_config
     from flows.plan import make_plan
