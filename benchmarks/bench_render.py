@@ -3,9 +3,12 @@
     python -m benchmarks.bench_render                       # 20k-Gaussian random room, policy camera
     python -m benchmarks.bench_render --scene conf/scene/living_room.yaml --batches 1 16
     python -m benchmarks.bench_render --scene conf/scene/office.yaml --threads 1 --compositor torch numba
+    python -m benchmarks.bench_render --scene conf/scene/office.yaml --threads 1 --batches 4 --channel-only
 
 Prints ms/frame and frames/s per backend and batch size. Timings are the median of --repeats passes
 over --frames poses (after one warm-up pass); on a shared CPU box, compare runs made back to back.
+--channel-only renders one per-Gaussian channel alone (`render(..., channels_only=True)`), what the default
+perception (the semantic field) renders for every sample of data generation.
 The random room (floor, ceiling, four walls, six boxes of flat Gaussians, z down, floor at z = 0) is
 also what `benchmarks.gpu_render_parity` renders, so both scripts need nothing but singer_core.
 """
@@ -120,7 +123,7 @@ def load_camera(path: Path) -> CameraParams:
 
 
 # --- timing ---------------------------------------------------------------------------------
-def time_render(renderer, poses: torch.Tensor, batch: int, repeats: int, channels=None) -> float:
+def time_render(renderer, poses: torch.Tensor, batch: int, repeats: int, channels=None, channels_only: bool = False) -> float:
     """Median seconds per frame over `repeats` passes through `poses` in batches of `batch`."""
     cuda = poses.is_cuda
 
@@ -129,7 +132,7 @@ def time_render(renderer, poses: torch.Tensor, batch: int, repeats: int, channel
             torch.cuda.synchronize()
         t0 = time.perf_counter()
         for i in range(0, len(poses), batch):
-            renderer.render(poses[i : i + batch], channels)
+            renderer.render(poses[i : i + batch], channels, channels_only=channels_only)
         if cuda:
             torch.cuda.synchronize()
         return (time.perf_counter() - t0) / len(poses)
@@ -150,13 +153,14 @@ def run(
     threads: int | None = None,
     seed: int = 0,
     compositors: tuple[str, ...] | list[str] | None = None,
+    channel_only: bool = False,
 ) -> dict:
     """Time every backend this machine has (torch-cpu; torch-cuda and gsplat with CUDA) on one scene and pose set.
 
     Shared by this script and `singer bench render`; prints one row per (backend, batch) as it goes and
     returns {"scene", "gaussians", "sh_degree", "camera", "threads", "sec_per_frame": {backend: {batch: s}}}.
     compositors: CPU compositors to time, each as its own backend row "torch-cpu-<name>" (default: only the
-    render yaml's, as "torch-cpu").
+    render yaml's, as "torch-cpu"). channel_only: render a random [N, 1] channel alone (the semantic field's frames).
     torch's thread count is restored afterwards, so a caller's later work is not affected.
     """
     from omegaconf import OmegaConf
@@ -170,9 +174,12 @@ def run(
         scene = load_scene(scene_spec, gaussians, sh_degree, seed)
         pos, quat = random_poses(frames, scene.bounds_min, scene.bounds_max, seed)
         poses = torch.as_tensor(camera.world_from_camera(pos, quat), dtype=torch.float32)
+        gen = torch.Generator().manual_seed(seed)
+        channels = torch.rand(scene.num_gaussians, 1, generator=gen) if channel_only else None
         print(
             f"scene {scene.name}: {scene.num_gaussians} Gaussians, SH degree {scene.sh_degree}; camera {camera.width}x"
             f"{camera.height} hfov {camera.hfov_deg} deg; torch {torch.__version__}, {torch.get_num_threads()} threads"
+            + ("; one channel alone" if channel_only else "")
         )
         setups = [("torch-cpu", params, "cpu")]
         if compositors:
@@ -184,13 +191,14 @@ def run(
         for name, p, device in setups:
             renderer = make_renderer(scene, camera, p, device)
             for b in batches:
-                sec = time_render(renderer, poses.to(device), b, repeats)
+                ch = None if channels is None else channels.to(device)
+                sec = time_render(renderer, poses.to(device), b, repeats, ch, channel_only)
                 results.setdefault(name, {})[b] = sec
                 print(f"{name:>15} {b:>6} {sec * 1e3:>9.2f} {1.0 / sec:>9.1f}")
         return {
             "scene": scene.name, "gaussians": scene.num_gaussians, "sh_degree": scene.sh_degree,
             "camera": [camera.width, camera.height, camera.hfov_deg], "threads": torch.get_num_threads(),
-            "frames": frames, "repeats": repeats, "sec_per_frame": results,
+            "frames": frames, "repeats": repeats, "channel_only": channel_only, "sec_per_frame": results,
         }  # fmt: skip
     finally:
         torch.set_num_threads(prev_threads)
@@ -209,9 +217,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's choice)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--compositor", nargs="+", choices=CPU_COMPOSITORS, help="CPU compositors to time (default: the yaml)")
+    ap.add_argument("--channel-only", action="store_true", help="render one random channel alone (the semantic field's frames)")
     args = ap.parse_args(argv)
     res = run(args.scene, args.gaussians, args.sh_degree, args.camera, args.render, args.batches, args.frames,
-              args.repeats, args.threads, args.seed, args.compositor)["sec_per_frame"]  # fmt: skip
+              args.repeats, args.threads, args.seed, args.compositor, args.channel_only)["sec_per_frame"]  # fmt: skip
     if "gsplat" in res:
         for b in args.batches:
             print(f"batch {b}: torch-cuda / gsplat time ratio {res['torch-cuda'][b] / res['gsplat'][b]:.2f}")
