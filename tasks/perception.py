@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
-import functools
 from pathlib import Path
 
 import numpy as np
 
 from singer_core.data import DatasetParams, ShardWriter
 from singer_core.errors import SingerError
+from singer_core.once import once_per_key
 from singer_core.perception.params import PerceptionParams
 from singer_core.render import RenderParams, make_renderer
 from singer_core.render.camera import CameraParams
@@ -61,7 +61,7 @@ def _perceive_slice(inputs: dict) -> dict:
     return {"camera": inputs["camera"], "render": drop(inputs["render"], "max_batch"), "perception": perception}
 
 
-@functools.lru_cache(maxsize=2)
+@once_per_key(maxsize=2)
 def clipseg_model(weights: str, digest: str, device: str):
     """One loaded CLIPSeg checkpoint per process, weights content and device: loading takes seconds and would
     otherwise repeat for every rollout batch."""

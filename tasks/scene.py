@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import functools
 import json
 from pathlib import Path
 
 import numpy as np
 
+from singer_core.once import once_per_key
 from singer_core.scene import GaussianScene, build_scene
 from singer_core.scene.spec import SceneParams
 from singer_core.semantics import SemanticsParams, label_embeddings, locate, make_encoder, query_scores
@@ -50,7 +50,7 @@ def text_encoder(semantics: SemanticsParams):
     return _encoder(json.dumps(to_jsonable(semantics), sort_keys=True))
 
 
-@functools.lru_cache(maxsize=4)
+@once_per_key(maxsize=4)
 def _encoder(content: str):
     return make_encoder(SemanticsParams(**json.loads(content)), "cpu")
 

@@ -20,10 +20,10 @@ import os
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import lru_cache
 from pathlib import Path
 
 from singer_core.errors import ConfigError
+from singer_core.once import once_per_key
 from singer_core.semantics.params import SemanticsParams
 
 DEFAULT_DIRS = ("/usr/share/wordnet", "/usr/local/share/wordnet", "/usr/share/wordnet/dict")
@@ -230,7 +230,7 @@ def resolve_lexicon(params: SemanticsParams) -> SemanticsParams:
     return dataclasses.replace(params, lexicon="wordnet", lexicon_dir=str(found))
 
 
-@lru_cache(maxsize=4)
+@once_per_key(maxsize=4)
 def load_lexicon(folder: str | None) -> Lexicon:
     """One `Lexicon` per resolved folder (None: the first of DEFAULT_DIRS that has WordNet)."""
     return Lexicon(find_wordnet(folder))
