@@ -165,7 +165,7 @@ def _log_round(ctx: StageContext, n: Node, summary: dict) -> str:
 
 
 DAGGER_FLY = Stage(
-    "dagger_fly", "DAgger flights + relabel", "2", "dagger",
+    "dagger_fly", "DAgger flights + relabel", "3", "dagger",
     "dagger (the round's β, starts, held_out, batch_size), the round, eval's start protocol, semantics, drone, camera, "
     "render, sim, perception, randomization, runtime, expert (what is solved), tree_expert, trajectory, dataset.steps, "
     "seed, fan-out",

@@ -110,7 +110,7 @@ def _split_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
 
 
 EVALUATE_SPLIT = Stage(
-    "evaluate_split", "evaluate split", "3", "evaluation",
+    "evaluate_split", "evaluate split", "4", "evaluation",
     "eval (without splits), the split, its scenes' specs, baseline, semantics, drone, camera, render, sim, perception, "
     "randomization, runtime; with the expert rung also expert, tree_expert, trajectory; with policy_state its policy",
     {"onnx": "onnx", "onnx_state": "onnx_state", "tree:*": "tree"}, _split_body, _split_slice)

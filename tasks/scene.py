@@ -78,7 +78,7 @@ def _centroid_slice(inputs: dict) -> dict:
             "encoder_digest": inputs["encoder_digest"]}
 
 
-CENTROID = Stage("centroid", "locate centroid", "2", "scene", "query, semantics (an encoder folder by its content)",
+CENTROID = Stage("centroid", "locate centroid", "3", "scene", "query, semantics (an encoder folder by its content)",
                  {"scene": "scene"}, _centroid_body, _centroid_slice)
 
 

@@ -49,6 +49,30 @@ def test_deterministic_whatever_the_order(encoder):
     assert np.array_equal(twice[0], alone) and np.array_equal(twice[1], alone)
 
 
+def test_the_same_embedding_whatever_the_callers_torch_threads(encoder):
+    """A stage thread's torch count (the machine's cores, or what its last stage set) must not reach the embedding:
+    it moves the float32 result in the 7th digit, and every key downstream of a centroid with it."""
+    import threading
+
+    import torch
+
+    texts = ["office chair", "a red barrel next to the door", "the tall floor lamp by the sofa"]
+    out: dict[int, np.ndarray] = {}
+
+    def encode_with(n: int) -> None:
+        torch.set_num_threads(n)
+        encoder.clear_cache()
+        out[n] = encoder.encode(texts).copy()
+        out[-n] = np.array([torch.get_num_threads()])
+
+    for n in (1, 2, 3):
+        t = threading.Thread(target=encode_with, args=(n,))
+        t.start()
+        t.join()
+    assert np.array_equal(out[1], out[2]) and np.array_equal(out[1], out[3])
+    assert [int(out[-n][0]) for n in (1, 2, 3)] == [1, 2, 3]  # the caller's count is given back
+
+
 @pytest.mark.parametrize(
     "query, expected",
     [
