@@ -125,13 +125,15 @@ class Plan:
     @functools.cached_property
     def state_learning(self) -> list[Node]:
         """[state command policy, its ONNX export] when eval.controllers lists policy_state, else []: the command head
-        on the true body-frame goal, trained from the behaviour-cloned history encoder on the data the evaluated
-        vision policy last trained on (the last DAgger round's aggregate, else the behaviour-cloning dataset), so
-        the two rungs differ only in their goal input and in DAgger's warm start."""
+        on the true body-frame goal, trained on the data the evaluated vision policy last trained on (the last DAgger
+        round's aggregate, else the behaviour-cloning dataset) from that chain's history encoder (a history
+        checkpoint holds its dataset's split), so the two rungs differ only in their goal input and in DAgger's warm
+        start of the command head."""
         if "policy_state" not in self.cfg.eval.controllers:
             return []
-        dataset = self.dagger[-1].dataset if self.dagger else self.dataset
-        return TR.state_chain_nodes(dataset, self.learning[0], self.centroids, self.cfg.train)
+        last = self.dagger[-1] if self.dagger else None
+        dataset, history = (last.dataset, last.learning[0]) if last else (self.dataset, self.learning[0])
+        return TR.state_chain_nodes(dataset, history, self.centroids, self.cfg.train)
 
     @property
     def centroids(self) -> list[tuple[str, str, Node]]:

@@ -289,17 +289,21 @@ def _train(
     require(not probing or probe_goals is not None, ConfigError,
             f"train.aux_goal_weight is {params.aux_goal_weight} but no target centroids were given for the goal "
             f"probe (probe_goals); pass them or set train.aux_goal_weight=0")
-    tensors = ItemTensors.build(ds, params.history_steps, params.vision_input_pool, count=train_idx, items=items,
-                                images="command" in stages and goals is None,
-                                goals=goals if goals is not None else probe_goals if probing else None)
-
-    # -- model: fresh with training-split statistics, or a stage-1 checkpoint ---------------------
+    model = None
     if history_checkpoint is not None and "history" not in stages:
+        # Before the samples are read: a checkpoint from another split fails in seconds, not after minutes of loading.
         model, info = load_checkpoint(history_checkpoint, expected=cfg)  # checks image size and widths first
         found = info["meta"].get("split_digest")
         require(found == digest, CheckpointError,
                 f"history checkpoint {history_checkpoint} was trained on split {found}, this run splits {ds.path} "
                 f"into {digest} (train.seed/val_fraction/split_level or the data differ); retrain stage 1")
+    tensors = ItemTensors.build(ds, params.history_steps, params.vision_input_pool, count=train_idx, items=items,
+                                images="command" in stages and goals is None,
+                                goals=goals if goals is not None else probe_goals if probing else None)
+
+    # -- model: fresh with training-split statistics, or a stage-1 checkpoint ---------------------
+    if model is not None:
+        pass  # the stage-1 checkpoint loaded above
     elif init_checkpoint is not None:
         model, _ = load_checkpoint(init_checkpoint, expected=cfg)  # warm start: weights and normalisation kept
     else:

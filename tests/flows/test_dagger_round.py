@@ -83,3 +83,23 @@ def test_round_one_trains_warm_from_the_behaviour_cloned_checkpoint(round1):
     after = read_checkpoint(ctx.store.path("train_command", command.key) / "command.pt")["state_dict"]
     assert any(not torch.equal(bc[k], after[k]) for k in bc if k.startswith("command."))
     assert (ctx.store.path("onnx", onnx.key) / "policy.onnx").is_file() and plan.onnx is onnx
+
+
+def test_the_state_rung_trains_on_the_rounds_aggregate_from_the_rounds_history_encoder(round1):
+    """Run, not only planned: the state chain reads the last round's aggregate, and a history checkpoint holds its
+    dataset's split, so it must come from the same round (the behaviour-cloned one fails the split check)."""
+    from singer_core.policy import read_checkpoint
+    from tasks.stage import run_stage
+
+    cfg, plan, ctx, records = round1
+    assert "policy_state" in cfg.eval.controllers
+    command, export = plan.state_learning
+    assert command.upstream["dataset"] == plan.dagger[-1].dataset.key
+    assert command.upstream["history"] == plan.dagger[-1].learning[0].key
+    for n in plan.state_learning:
+        run_stage(n, ctx)
+    ckpt = read_checkpoint(ctx.store.path(command.name, command.key) / "command.pt")
+    hist = read_checkpoint(ctx.store.path("train_history", plan.dagger[-1].learning[0].key) / "history.pt")
+    assert ckpt["config"]["command_input"] == "state"
+    assert ckpt["meta"]["split_digest"] == hist["meta"]["split_digest"]
+    assert ctx.store.record(export.name, export.key)["summary"]["max_abs_diff"] <= 1e-4

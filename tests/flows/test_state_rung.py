@@ -45,7 +45,7 @@ def test_with_dagger_rounds_the_state_chain_trains_on_the_last_rounds_aggregate(
     bc, two = (make_plan(load_config(SMOKE + art + [f"dagger.rounds={k}"])) for k in (0, 2))
     command, _ = two.state_learning
     assert command.upstream["dataset"] == two.dagger[-1].dataset.key != two.dataset.key
-    assert command.upstream["history"] == two.learning[0].key == bc.learning[0].key
+    assert command.upstream["history"] == two.dagger[-1].learning[0].key != bc.learning[0].key
     assert bc.state_learning[0].upstream["dataset"] == bc.dataset.key
     order = [n.key for n in two.training_nodes()]
     assert order.index(command.key) > max(order.index(n.key) for n in two.dagger_nodes())
