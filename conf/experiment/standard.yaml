@@ -1,27 +1,43 @@
 # @package _global_
 # Standard preset: between quick and paper, meant to run end to end on a 2-core CPU box in about an hour.
-# 4 training scenes, 12 training queries, 16 branches x 9 randomised 2 s windows per tree (~1,700 windows,
-# ~69k expert samples), evaluated on the SINGER paper's splits with 24 trials each:
+# 4 training scenes, 24 training queries (6 objects a scene), 8 branches x 9 randomised 2 s windows per tree
+# (~1,700 windows, ~67k expert samples), evaluated on the SINGER paper's splits with 24 trials each:
 #   easy: training scenes and queries; medium: training scenes, queries never trained on;
 #   hard: an unseen scene (courtyard) with unseen queries; paraphrase: training queries asked in other words.
+# Six targets a training scene rather than three, with the same samples in all (half the branches a tree): on one
+# fresh run each the unseen courtyard (hard) went from 4 % goal region and 96 % collision or out of bounds to 50 / 46,
+# easy and medium stayed within the run-to-run spread (docs/flight.md, "Six targets a scene"). None is an object an
+# evaluation split asks for in that scene.
 queries:
   targets:
     - {scene: office, query: office chair}
     - {scene: office, query: potted plant}
     - {scene: office, query: whiteboard}
+    - {scene: office, query: bookshelf}
+    - {scene: office, query: water cooler}
+    - {scene: office, query: printer}
     - {scene: living_room, query: sofa}
     - {scene: living_room, query: tv}
     - {scene: living_room, query: floor lamp}
+    - {scene: living_room, query: dining table}
+    - {scene: living_room, query: bar stool}
+    - {scene: living_room, query: red ball}
     - {scene: warehouse, query: forklift}
     - {scene: warehouse, query: red barrel}
     - {scene: warehouse, query: ladder}
+    - {scene: warehouse, query: workbench}
+    - {scene: warehouse, query: traffic cone}
+    - {scene: warehouse, query: tool cabinet}
     - {scene: park, query: fountain}
     - {scene: park, query: park bench}
     - {scene: park, query: picnic table}
+    - {scene: park, query: trash can}
+    - {scene: park, query: oak tree}
+    - {scene: park, query: bush}
 planner:
   iterations: 2000
   branches:
-    num_branches: 16
+    num_branches: 8
 randomization:
   rollouts_per_branch: 9
 runner:
@@ -65,5 +81,6 @@ eval:
 dagger:
   rounds: 2          # two rounds on the policy's own flights: on fixed trials easy 58 -> 83 %, collisions 33 -> 17 % over
                      # one round (docs/flight.md); medium and hard did not move
-  starts: 12         # flights per training target (144 in all, ~25k expert labels): 4 a target gave easy 38 %, 12 give 71 %
+  starts: 6          # flights per training target (144 in all, ~25k expert labels; 4 a target of 12 targets gave easy 38 %,
+                     # 12 gave 71 %)
   held_out: 2        # the round's own goal rate, per target
