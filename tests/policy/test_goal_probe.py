@@ -83,7 +83,11 @@ QUICK = ["experiment=quick", "paths.artifacts=/nonexistent-probe-plan", "dagger.
 def test_only_the_command_stages_read_the_probe_and_get_the_centroids():
     off, on = (make_plan(load_config([*QUICK, f"train.aux_goal_weight={w}"])) for w in (0.0, 1.0))
     assert off.learning[0].key == on.learning[0].key  # the history encoder does not see the probe
-    assert off.state_learning[0].key == on.state_learning[0].key  # nor does the state rung
+    # nor does the state rung on the behaviour-cloning data; after a round it trains on the round's aggregate, whose
+    # flights the probed policy flew, so there it moves with the probe
+    assert off.state_learning[0].key != on.state_learning[0].key
+    bc_off, bc_on = (make_plan(load_config([*QUICK, "dagger.rounds=0", f"train.aux_goal_weight={w}"])) for w in (0, 1))
+    assert bc_off.state_learning[0].key == bc_on.state_learning[0].key
     assert off.learning[1].key != on.learning[1].key
     assert not any(r.startswith("centroid") for r in off.learning[1].upstream)
     cents = {f"centroid:{i}": t.centroid.key for i, t in enumerate(on.targets)}

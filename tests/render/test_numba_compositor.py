@@ -69,6 +69,9 @@ def test_matches_torch_compositor_on_office(office):
     scene, cam, poses = office
     ch = torch.as_tensor(np.random.default_rng(2).normal(size=(scene.num_gaussians, 1)), dtype=torch.float32)
     fast, ref = renderers(scene, cam)
+    # the same projected pairs into both compositors: the torch projection's matrix products round differently on
+    # some CPUs (AVX-512), and that is the projection tests' business (test_numba_projection.py)
+    ref._project_fn = fast._project_numba
     out, expected = fast.render(poses[:4], ch), ref.render(poses[:4], ch)
     assert expected.alpha.mean() > 0.9  # indoors: nearly every pixel saturates, so pixels do stop early
     assert_outputs_close(out, expected)
@@ -96,6 +99,7 @@ def test_channels_only_gives_the_same_channels(office):
     scene, cam, poses = office
     ch = torch.rand(scene.num_gaussians, 1, generator=torch.Generator().manual_seed(3))
     fast, ref = renderers(scene, cam)
+    ref._project_fn = fast._project_numba  # the same pairs into both compositors (see the test above)
     only, full = fast.render(poses[:5], ch, channels_only=True), fast.render(poses[:5], ch)
     assert only.rgb is None and only.depth is None and only.alpha is None and only.channels.shape == (5, *full.channels.shape[1:])
     assert torch.equal(only.channels, full.channels) and float(full.channels.std()) > 0.01

@@ -1,8 +1,12 @@
 """The numba CPU projection (cpu_project.py) against the torch projection it replaces on CPU (its reference).
 
-Both compute each pair's terms in float32 with the same operations; what may differ is how BLAS rounds the torch
-path's two matrix products. On this project's CPU box the two agree bit for bit (pairs, values and renders); the
-tests allow 1 ulp-scale differences (rtol 1e-6) and culling-edge flips of at most 0.01 % of the pairs.
+Both compute each pair's terms in float32 with the same operations; what differs is how BLAS rounds the torch
+path's two matrix products. On the AMD EPYC box the two agree bit for bit (pairs, values and renders); on an Intel
+Xeon with AVX-512 (2026-12-18) pixel coordinates of ~50 px differ by up to 3e-5 px (a few ulp, more in relative terms
+near zero), near-equal depths can swap, and 100 of 221,184 rendered values (0.05 %) move by up to 0.06 where a pair
+sits on a threshold (100 of 73,728 pixels, 0.14 %). The tests allow those: 1e-4 on the pairs' values, culling-edge
+flips of at most 0.01 % of the pairs, depth order up to rounding, and renders equal to 1e-5 but in at most 0.5 % of
+the pixels (and by at most 0.1 there).
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ def test_same_pairs_and_values_as_the_torch_projection(office):
         assert len(fast.keys() ^ ref.keys()) <= 1e-4 * len(ref)
         common = sorted(fast.keys() & ref.keys())
         np.testing.assert_allclose(np.stack([fast[k] for k in common]), np.stack([ref[k] for k in common]),
-                                   rtol=1e-6, atol=1e-6)
+                                   rtol=1e-5, atol=1e-4)
 
 
 def test_each_camera_is_depth_sorted_in_the_torch_order(office):
@@ -48,7 +52,13 @@ def test_each_camera_is_depth_sorted_in_the_torch_order(office):
         z = fast[4][fast[0] == b]
         assert bool((z[1:] >= z[:-1]).all())
         if torch.equal(torch.sort(f_g).values, torch.sort(r_g).values):  # same visible set (no culling-edge flip)
-            assert torch.equal(f_g, r_g)
+            # in the reference's depths too the numba order is sorted, up to rounding (near-equal depths may swap
+            # where the two projections round differently; where they agree bit for bit the order is the same)
+            ref_z = dict(zip(r_g.tolist(), ref[4][ref[0] == b].tolist()))
+            zs = np.array([ref_z[g] for g in f_g.tolist()])
+            assert (np.diff(zs) >= -1e-5 * np.abs(zs[1:])).all()
+            if torch.equal(z, ref[4][ref[0] == b]):
+                assert torch.equal(f_g, r_g)
 
 
 def test_renders_match_the_torch_projection(office):
@@ -59,7 +69,10 @@ def test_renders_match_the_torch_projection(office):
     ref._project_fn = ref._project  # the torch projection, the same numba binning and compositing
     out, expected = fast.render(poses[:8], ch), ref.render(poses[:8], ch)
     assert expected.alpha.mean() > 0.9
-    assert_outputs_close(out, expected)
+    for key in ("rgb", "depth", "alpha", "channels"):
+        a, e = getattr(out, key).numpy(), getattr(expected, key).numpy()
+        off = (np.abs(a - e) > 1e-5 * np.maximum(1.0, np.abs(e))).reshape(*a.shape[:3], -1).any(-1)  # per pixel
+        assert off.mean() <= 5e-3 and float(np.abs(a - e).max()) <= 0.1, (key, off.sum(), np.abs(a - e).max())
 
 
 @pytest.mark.parametrize("sh_degree", [0, 2])
