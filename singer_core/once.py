@@ -47,15 +47,13 @@ def once_per_key(maxsize: int) -> Callable[[Callable[..., T]], Callable[..., T]]
                 hit, value = lookup(args)  # computed by the caller this one waited for
                 if hit:
                     return value  # type: ignore[return-value]
-                try:
-                    value = fn(*args)
-                    with guard:
-                        values[args] = value
-                        while len(values) > maxsize:
-                            values.popitem(last=False)
-                finally:
-                    with guard:
-                        building.pop(args, None)
+                value = fn(*args)  # if it raises, the key's lock stays: later callers queue on it and retry one by one
+                with guard:
+                    values[args] = value
+                    while len(values) > maxsize:
+                        values.popitem(last=False)
+                    if building.get(args) is lock:
+                        del building[args]
             return value
 
         def cache_clear() -> None:

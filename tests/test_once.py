@@ -64,3 +64,36 @@ def test_a_failed_call_caches_nothing_and_the_oldest_value_is_evicted():
     assert attempts == ["a", "a", "b", "a"]
     with pytest.raises(ValueError, match="maxsize"):
         once_per_key(0)
+
+
+def test_after_a_failure_the_waiting_callers_retry_one_at_a_time():
+    """A load that raises while others wait: they retry in turn under the key's lock, never two at once."""
+    running, overlaps, calls = [0], [], []
+    first_started, release = threading.Event(), threading.Event()
+    guard = threading.Lock()
+
+    @once_per_key(maxsize=2)
+    def load(name: str) -> str:
+        with guard:
+            running[0] += 1
+            overlaps.append(running[0])
+            calls.append(name)
+        try:
+            if len(calls) == 1:
+                first_started.set()
+                release.wait(5)
+                raise OSError("first load fails")
+            return name
+        finally:
+            with guard:
+                running[0] -= 1
+
+    with ThreadPoolExecutor(6) as pool:
+        first = pool.submit(load, "k")
+        assert first_started.wait(5)
+        others = [pool.submit(load, "k") for _ in range(5)]
+        release.set()
+        with pytest.raises(OSError):
+            first.result(5)
+        assert [f.result(5) for f in others] == ["k"] * 5
+    assert max(overlaps) == 1 and len(calls) == 2  # one failed load, then one that every waiter shares

@@ -3,11 +3,14 @@ texts are encoded over and over (every centroid, every evaluation split), so eac
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 
 import numpy as np
 
 from singer_core.errors import SingerError
+
+_EMBED_LOCK = threading.Lock()
 
 
 def encode_cached(owner: str, texts: list[str], cache: dict[str, np.ndarray], embed: Callable[[str], np.ndarray],
@@ -23,6 +26,16 @@ def encode_cached(owner: str, texts: list[str], cache: dict[str, np.ndarray], em
             raise SingerError(f"{owner}.encode: every text must be a str, got {type(t).__name__} {t!r}")
     missing = [t for t in dict.fromkeys(texts) if t not in cache]
     if missing:
+        with _EMBED_LOCK:  # one encoder is shared by every stage thread; a fast tokenizer is not safe to share
+            _embed_missing(missing, cache, embed)
+    if not texts:
+        return np.zeros((0, dim), dtype=np.float32)
+    return np.stack([cache[t] for t in texts]).astype(np.float32, copy=False)
+
+
+def _embed_missing(missing: list[str], cache: dict[str, np.ndarray], embed: Callable[[str], np.ndarray]) -> None:
+    missing = [t for t in missing if t not in cache]  # another thread may have embedded them meanwhile
+    if missing:
         # One torch thread, whatever the calling thread's count: the count changes the float32 embedding in the 7th
         # digit (1 vs 2 threads here), so an embedding, and every stage key downstream of it, would otherwise depend
         # on the machine's cores and on the stage thread's history; and one thread is 3-4x less CPU than two on a
@@ -32,6 +45,3 @@ def encode_cached(owner: str, texts: list[str], cache: dict[str, np.ndarray], em
         with torch_threads(1):
             for t in missing:
                 cache[t] = embed(t)
-    if not texts:
-        return np.zeros((0, dim), dtype=np.float32)
-    return np.stack([cache[t] for t in texts]).astype(np.float32, copy=False)

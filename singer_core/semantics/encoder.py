@@ -66,7 +66,8 @@ class MiniLMEncoder:
     Each string is encoded in its own forward pass on one torch thread (`encode_cached`): padding a batch
     to its longest member, or another thread count, changes the float32 result in the 7th digit, and an
     embedding must depend on its string alone for the same config to give bit-identical outputs whatever
-    order the strings arrive in and whatever machine runs them (~6 ms each on an idle CPU core).
+    order the strings arrive in and whatever thread count the caller has (another CPU's kernels may still
+    round differently; ~6 ms each on an idle CPU core).
     """
 
     name = "minilm"

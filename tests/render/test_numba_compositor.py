@@ -54,7 +54,8 @@ def random_poses(cam: CameraParams, n: int, lo, hi, seed: int) -> torch.Tensor:
 
 
 # --- parity with the torch compositor -----------------------------------------------------------
-@pytest.mark.parametrize(("tile_size", "sh_degree"), [(4, 1), (16, 0), (5, 2)])
+# 12 and 64 px tiles: several 64-pixel blocks a tile, the last of a 12 px tile short
+@pytest.mark.parametrize(("tile_size", "sh_degree"), [(4, 1), (16, 0), (5, 2), (12, 0), (64, 1)])
 def test_matches_torch_compositor_on_random_scene(tile_size, sh_degree):
     scene = random_scene(400, seed=tile_size, sh_degree=sh_degree)
     poses = torch.eye(4).repeat(3, 1, 1)

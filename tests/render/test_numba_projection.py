@@ -1,12 +1,13 @@
 """The numba CPU projection (cpu_project.py) against the torch projection it replaces on CPU (its reference).
 
 Both compute each pair's terms in float32 with the same operations; what differs is how BLAS rounds the torch
-path's two matrix products. On the AMD EPYC box the two agree bit for bit (pairs, values and renders); on an Intel
-Xeon with AVX-512 (2026-12-18) pixel coordinates of ~50 px differ by up to 3e-5 px (a few ulp, more in relative terms
-near zero), near-equal depths can swap, and 100 of 221,184 rendered values (0.05 %) move by up to 0.06 where a pair
-sits on a threshold (100 of 73,728 pixels, 0.14 %). The tests allow those: 1e-4 on the pairs' values, culling-edge
-flips of at most 0.01 % of the pairs, depth order up to rounding, and renders equal to 1e-5 but in at most 0.5 % of
-the pixels (and by at most 0.1 there).
+path's two matrix products. On the AMD EPYC box the two agree bit for bit (pairs, values and renders). On an Intel
+Xeon with AVX-512 (2026-12-18) pixel coordinates up to ~200 px differ by up to 3.5e-4 px (~1.5e-6 relative), depths by
+1e-7 relative, conic terms by 5e-6 of the pair's largest; near-equal depths can swap, and 100 of 73,728 rendered
+pixels (0.14 %) move by up to 0.06 where a pair sits on a threshold. The tests allow those: 1e-3 px on u and v, 1e-5 relative on
+z, 2e-5 of a pair's largest conic term on its conic, radii equal but for 0.01 % of the pairs, culling-edge flips of
+at most 0.01 % of the pairs, depth order up to rounding, and renders equal to 1e-5 but in at most 0.5 % of the pixels
+(and by at most 0.1 there).
 """
 
 from __future__ import annotations
@@ -36,8 +37,12 @@ def test_same_pairs_and_values_as_the_torch_projection(office):
         assert len(ref) > 20_000
         assert len(fast.keys() ^ ref.keys()) <= 1e-4 * len(ref)
         common = sorted(fast.keys() & ref.keys())
-        np.testing.assert_allclose(np.stack([fast[k] for k in common]), np.stack([ref[k] for k in common]),
-                                   rtol=1e-5, atol=1e-4)
+        f, e = np.stack([fast[k] for k in common]), np.stack([ref[k] for k in common])
+        np.testing.assert_allclose(f[:, :2], e[:, :2], rtol=0, atol=1e-3, err_msg="u, v (px)")
+        np.testing.assert_allclose(f[:, 2], e[:, 2], rtol=1e-5, atol=1e-6, err_msg="z (m)")
+        scale = np.abs(e[:, 3:6]).max(axis=1, keepdims=True)  # a conic term against the pair's largest
+        assert (np.abs(f[:, 3:6] - e[:, 3:6]) <= 2e-5 * scale).all(), "conic"
+        assert (f[:, 6:] != e[:, 6:]).any(axis=1).mean() <= 1e-4, "radii"
 
 
 def test_each_camera_is_depth_sorted_in_the_torch_order(office):
@@ -51,6 +56,8 @@ def test_each_camera_is_depth_sorted_in_the_torch_order(office):
         f_g, r_g = fast[1][fast[0] == b], ref[1][ref[0] == b]
         z = fast[4][fast[0] == b]
         assert bool((z[1:] >= z[:-1]).all())
+        ties = z[1:] == z[:-1]  # a stable sort: equal depths keep the Gaussians' order, on any CPU
+        assert bool((f_g[1:][ties] > f_g[:-1][ties]).all())
         if torch.equal(torch.sort(f_g).values, torch.sort(r_g).values):  # same visible set (no culling-edge flip)
             # in the reference's depths too the numba order is sorted, up to rounding (near-equal depths may swap
             # where the two projections round differently; where they agree bit for bit the order is the same)

@@ -65,10 +65,14 @@ def test_the_same_embedding_whatever_the_callers_torch_threads(encoder):
         out[n] = encoder.encode(texts).copy()
         out[-n] = np.array([torch.get_num_threads()])
 
-    for n in (1, 2, 3):
-        t = threading.Thread(target=encode_with, args=(n,))
-        t.start()
-        t.join()
+    saved = torch.get_num_threads()
+    try:
+        for n in (1, 2, 3):
+            t = threading.Thread(target=encode_with, args=(n,))
+            t.start()
+            t.join()
+    finally:
+        torch.set_num_threads(saved)  # set_num_threads also moves the default later threads start from
     assert np.array_equal(out[1], out[2]) and np.array_equal(out[1], out[3])
     assert [int(out[-n][0]) for n in (1, 2, 3)] == [1, 2, 3]  # the caller's count is given back
 
