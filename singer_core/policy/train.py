@@ -302,11 +302,9 @@ def _train(
                                 goals=goals if goals is not None else probe_goals if probing else None)
 
     # -- model: fresh with training-split statistics, or a stage-1 checkpoint ---------------------
-    if model is not None:
-        pass  # the stage-1 checkpoint loaded above
-    elif init_checkpoint is not None:
+    if model is None and init_checkpoint is not None:  # (model: the stage-1 checkpoint loaded above)
         model, _ = load_checkpoint(init_checkpoint, expected=cfg)  # warm start: weights and normalisation kept
-    else:
+    elif model is None:
         model = SVNet(cfg)
         stats = compute_normalization(tensors, train_idx)
         model.set_normalization({k: v for k, v in stats.items() if k in model.normalized})
