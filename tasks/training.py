@@ -18,12 +18,16 @@ from tasks.scene import load_centroid
 from tasks.stage import Node, Stage, StageContext, drop, node
 from tasks.tracking import log_dataset, mlflow_run
 
+VERIFIED_STAMP = "dataset.zarr.verified.json"  # beside dataset.zarr in the dataset stage's folder
+
 
 def _verified(ctx: StageContext, n: Node) -> VerifyReport:
     """The dataset's verification (its path and content digest), after checking it: never train on a dataset that
-    lost or changed bytes since it was written."""
+    lost or changed bytes since it was written. The first stage to train on it runs the full pass and stamps the
+    stage folder; the next ones (a round's history, command and state stages) skip it while no file changed size
+    or mtime."""
     folder = ctx.input(n, "dataset")
-    report = verify_dataset(folder / "dataset.zarr")
+    report = verify_dataset(folder / "dataset.zarr", stamp=folder / VERIFIED_STAMP)
     if not report.ok:
         raise DatasetError(f"refusing to train: {report.line()}; run `singer verify` for the full list, delete "
                            f"{folder} and rerun `singer generate` to rebuild it")

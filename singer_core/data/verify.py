@@ -15,6 +15,13 @@ Three layers, cheapest first, all of them run (so one report names every corrupt
 `content_digest` (in the report) is a sha256 of the schema version, layout, id tables and the bytes
 of every array: two datasets with the same digest hold the same samples bit for bit, whatever their
 paths, provenance attributes (config, versions, git revision) or compression.
+
+A stamp (`verify_dataset(path, stamp=...)`, what the training stages pass) saves repeating the full pass
+on a dataset nothing touched: after a sound verification it records every file's size and mtime, and a
+later call whose files all still match returns the recorded report (as git's index and DVC's state do)
+instead of decoding ~50 s of a 120k-sample dataset again. A file modified so soon after the pass began
+that its mtime could not tell (the kernel's coarse clock) is "racy": the stamp keeps its sha256 and the
+check re-hashes it. Any other difference, or no stamp, means the full pass. `singer verify` always runs it.
 """
 
 from __future__ import annotations
@@ -22,6 +29,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -32,6 +40,8 @@ from singer_core.data.schema import ARRAY_NAMES, SCHEMA_VERSION, DatasetError, a
 
 SUMS_FILE = "SHA256SUMS"
 _BLOCK = 1 << 20
+STAMP_FORMAT = "singer-verified-1"
+RACY_NS = 2_000_000_000  # files modified this close before the pass began are re-hashed when a stamp is checked
 
 
 def file_sha256(path: Path) -> str:
@@ -216,15 +226,77 @@ def _check_values(ds: SingerDataset, report: VerifyReport) -> None:
         report.content_digest = hashlib.sha256(json.dumps(head, sort_keys=True).encode()).hexdigest()[:32]
 
 
-def verify_dataset(path: str | os.PathLike[str]) -> VerifyReport:
+def _file_stats(root: Path) -> dict[str, tuple[int, int]]:
+    """relative POSIX path -> (size, mtime_ns) of every file below `root` (os.scandir: ~7k files in tens of ms)."""
+    out: dict[str, tuple[int, int]] = {}
+    stack = [(root, "")]
+    while stack:
+        folder, prefix = stack.pop()
+        with os.scandir(folder) as it:
+            for e in it:
+                if e.is_dir(follow_symlinks=False):
+                    stack.append((Path(e.path), f"{prefix}{e.name}/"))
+                elif e.is_file(follow_symlinks=False):
+                    st = e.stat(follow_symlinks=False)
+                    out[prefix + e.name] = (st.st_size, st.st_mtime_ns)
+    return out
+
+
+def _stamped_report(path: Path, stamp: Path) -> VerifyReport | None:
+    """The report recorded in `stamp` when every file of `path` is as it was then, else None."""
+    try:
+        rec = json.loads(stamp.read_text())
+        if rec.get("format") != STAMP_FORMAT or rec.get("schema_version") != SCHEMA_VERSION:
+            return None
+        stats = _file_stats(path)
+        if stats != {k: tuple(v) for k, v in rec["files"].items()}:
+            return None
+        if any(file_sha256(path / rel) != digest for rel, digest in rec["racy"].items()):
+            return None
+        r = rec["report"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None  # no stamp, or one this code cannot read: the full pass decides
+    return VerifyReport(path, samples=r["samples"], windows=r["windows"], parts=r["parts"], files=r["files"],
+                        notes=[*r["notes"], "files unchanged (size, mtime) since the full verification recorded in "
+                               f"{stamp.name}"], content_digest=r["content_digest"])
+
+
+def _write_stamp(path: Path, stamp: Path, report: VerifyReport, stats: dict[str, tuple[int, int]],
+                 began_ns: int) -> None:
+    """Record a sound report and the file stats taken before the pass; best effort (a read-only folder keeps
+    working, only without the shortcut)."""
+    racy = {rel: file_sha256(path / rel) for rel, (_, mtime) in stats.items() if mtime >= began_ns - RACY_NS}
+    rec = {"format": STAMP_FORMAT, "schema_version": SCHEMA_VERSION, "report": report.to_dict(),
+           "files": stats, "racy": racy}
+    tmp = stamp.with_name(f".{stamp.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(json.dumps(rec))
+        os.replace(tmp, stamp)
+    except OSError:
+        tmp.unlink(missing_ok=True)
+
+
+def verify_dataset(path: str | os.PathLike[str], stamp: str | os.PathLike[str] | None = None) -> VerifyReport:
     """Verify the dataset at `path` (see module docstring). Raises DatasetError only when `path` is not a
-    readable SINGER dataset at all; everything else is collected in the report."""
+    readable SINGER dataset at all; everything else is collected in the report.
+
+    stamp: a file outside the dataset folder: when it records a sound verification and no file of the
+        dataset changed size or mtime since, its report is returned without the full pass; after a sound
+        full pass it is (re)written. None: always the full pass.
+    """
+    path = Path(path)
+    if stamp is not None and (cached := _stamped_report(path, Path(stamp))) is not None:
+        return cached
+    began_ns = time.time_ns()
+    stats = _file_stats(path) if stamp is not None and path.is_dir() else None
     ds = SingerDataset.open(path)
-    report = VerifyReport(Path(path), samples=ds.num_samples, windows=ds.num_windows,
+    report = VerifyReport(path, samples=ds.num_samples, windows=ds.num_windows,
                           parts=len(ds.attrs.get("parts", [])))
     _check_files(ds, report)
     if _check_counts(ds, report):
         _check_values(ds, report)
+    if stamp is not None and stats is not None and report.ok and report.content_digest is not None:
+        _write_stamp(path, Path(stamp), report, stats, began_ns)
     return report
 
 

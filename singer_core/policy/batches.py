@@ -140,6 +140,8 @@ def _image_table(ds: SingerDataset, anchors: np.ndarray, pool: int, counted: np.
     h, w = ds.params.image_height, ds.params.image_width
     out = np.empty((len(anchors), h // pool, w // pool, 3) if keep else (len(anchors), 0, 0, 3), pixel_sum_dtype(pool))
     counts = np.zeros((3, 256), np.int64)
+    if not keep and len(counted) == 0:
+        return out, counts  # neither a table nor a histogram: no image to read
     is_counted = np.zeros(len(anchors), bool)
     is_counted[counted] = True
     for start, block in ds.blocks("image"):
@@ -149,6 +151,8 @@ def _image_table(ds: SingerDataset, anchors: np.ndarray, pool: int, counted: np.
         sel = block[anchors[lo:hi] - start]
         if keep:
             out[lo:hi] = pool_pixel_sums(sel, pool)
+        if not is_counted[lo:hi].any():
+            continue
         cnt = torch.from_numpy(sel[is_counted[lo:hi]])
         for c in range(3):
             counts[c] += torch.bincount(cnt[:, c].reshape(-1), minlength=256).numpy()  # 3x NumPy's

@@ -121,18 +121,20 @@ def compute_normalization(t: ItemTensors, idx: np.ndarray) -> dict[str, tuple[to
     """Mean/std (float64 sums) of every model input and target over items `idx` (the train split).
 
     The image statistics come from `t.image_counts`, the exact pixel histogram of the items `t` counted,
-    which must be `idx`.
+    which must be `idx`; when `t` counted none (statistics from a checkpoint) there is no "image" entry.
     """
     require(len(idx) > 0, CheckpointError, "the training split has no samples; add data or lower train.val_fraction")
-    require(np.array_equal(t.counted, idx), ValueError, "ItemTensors counted other images than the items asked for")
+    require(len(t.counted) == 0 or np.array_equal(t.counted, idx), ValueError,
+            "ItemTensors counted other images than the items asked for")
     ids = torch.as_tensor(np.asarray(idx, dtype=np.int64))
     sums = {}
     for k in ("history", "onboard", "theta", "action", *(("goal",) if t.goal is not None else ())):
         x = getattr(t, k).index_select(0, ids).double()
         sums[k] = (x.sum(0), (x * x).sum(0), len(ids))
-    counts = torch.from_numpy(t.image_counts).double()
-    v = torch.arange(256, dtype=torch.float64) / 255.0
-    sums["image"] = ((counts * v).sum(1), (counts * v * v).sum(1), counts[0].sum())
+    if len(t.counted):
+        counts = torch.from_numpy(t.image_counts).double()
+        v = torch.arange(256, dtype=torch.float64) / 255.0
+        sums["image"] = ((counts * v).sum(1), (counts * v * v).sum(1), counts[0].sum())
     out = {}
     for k, (s1, s2, n) in sums.items():
         mean = s1 / n
@@ -297,7 +299,11 @@ def _train(
         require(found == digest, CheckpointError,
                 f"history checkpoint {history_checkpoint} was trained on split {found}, this run splits {ds.path} "
                 f"into {digest} (train.seed/val_fraction/split_level or the data differ); retrain stage 1")
-    tensors = ItemTensors.build(ds, params.history_steps, params.vision_input_pool, count=train_idx, items=items,
+    # The image histogram feeds only fresh normalisation statistics; a checkpoint brings its own. A warm history
+    # stage of zero epochs (a DAgger round's default) then reads no image at all.
+    fresh = model is None and init_checkpoint is None
+    tensors = ItemTensors.build(ds, params.history_steps, params.vision_input_pool,
+                                count=train_idx if fresh else np.zeros(0, np.int64), items=items,
                                 images="command" in stages and goals is None,
                                 goals=goals if goals is not None else probe_goals if probing else None)
 

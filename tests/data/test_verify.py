@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import time
 from pathlib import Path
 
 import numpy as np
@@ -108,3 +110,44 @@ def test_foreign_arrays_are_refused_before_decoding(copy):
 def test_damaged_manifest_file(copy):
     (copy / SUMS_FILE).write_text("not a manifest\n")
     assert "line 1 is not '<sha256>  <path>'" in verify_dataset(copy).problems[0]
+
+
+def test_stamp_skips_the_full_pass_only_while_no_file_changed(copy, tmp_path):
+    stamp = tmp_path / "verified.json"
+    first = verify_dataset(copy, stamp=stamp)
+    assert first.ok and stamp.is_file()
+    again = verify_dataset(copy, stamp=stamp)  # nothing changed: the recorded report, with a note saying so
+    assert again.ok and again.content_digest == first.content_digest and again.files == first.files
+    assert any("files unchanged" in n for n in again.notes) and not any("files unchanged" in n for n in first.notes)
+    f = copy / "action" / "c" / "0" / "0"
+    raw = bytearray(f.read_bytes())
+    raw[len(raw) // 2] ^= 0x5A
+    f.write_bytes(bytes(raw))  # a new mtime: the stamp no longer vouches for it
+    bad = verify_dataset(copy, stamp=stamp)
+    assert not bad.ok and bad.problems[0].startswith("corrupt file action/c/0/0")
+    assert verify_dataset(copy, stamp=stamp).problems == bad.problems  # a failed pass never stamps
+
+
+def test_stamp_rehashes_files_whose_mtime_cannot_tell(copy, tmp_path):
+    """A file written within the clock's granularity of the pass ("racy", as git calls it): corrupting it and
+    putting its size and mtime back is still caught, because the stamp holds its sha256."""
+    stamp = tmp_path / "verified.json"
+    f = copy / "state" / "c" / "0" / "0"
+    now = time.time_ns()
+    os.utime(f, ns=(now, now))  # as if written just before the pass
+    assert verify_dataset(copy, stamp=stamp).ok
+    assert "state/c/0/0" in json.loads(stamp.read_text())["racy"]
+    st = f.stat()
+    raw = bytearray(f.read_bytes())
+    raw[len(raw) // 2] ^= 0x5A
+    f.write_bytes(bytes(raw))
+    os.utime(f, ns=(st.st_atime_ns, st.st_mtime_ns))
+    assert not verify_dataset(copy, stamp=stamp).ok
+
+
+def test_unreadable_or_foreign_stamp_means_the_full_pass(copy, tmp_path):
+    stamp = tmp_path / "verified.json"
+    stamp.write_text("{not json")
+    report = verify_dataset(copy, stamp=stamp)
+    assert report.ok and not any("files unchanged" in n for n in report.notes)
+    assert json.loads(stamp.read_text())["format"] == "singer-verified-1"  # replaced by a sound one
