@@ -82,6 +82,9 @@ class RunnerParams:
     workers: Dask LocalCluster workers (ignored when address is set); threads_per_worker: per worker
     address: tcp://host:port of an existing Dask scheduler ("" starts a LocalCluster)
     branches_per_batch: fan-out granularity of rollouts, rendering and shards
+    planning_slots: (local only) centroid, tree and trajectory stages running at once, taken in plan order
+        (`tasks.stage.PriorityGate`); 0 runs every ready one at once
+    dagger_slots: (local only) DAgger flight stages running at once, in plan order; 0: every ready one
     dask: Dask settings (nested, as in dask's YAML) set while a run lasts (kind dask): they reach the LocalCluster
         started here and its workers; an existing cluster keeps its own scheduler and worker settings
     """
@@ -91,6 +94,8 @@ class RunnerParams:
     threads_per_worker: int = MISSING
     address: str = MISSING
     branches_per_batch: int = MISSING
+    planning_slots: int = MISSING
+    dagger_slots: int = MISSING
     dask: dict[str, Any] = MISSING
 
     def __post_init__(self) -> None:
@@ -98,6 +103,9 @@ class RunnerParams:
             raise ConfigError(f"runner.kind must be inline, local or dask, got '{self.kind}'")
         if self.address and not self.address.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
             raise ConfigError(f"runner.address must be a Dask scheduler address like tcp://host:8786, got '{self.address}'")
+        for key in ("planning_slots", "dagger_slots"):
+            if getattr(self, key) < 0:
+                raise ConfigError(f"runner.{key} must be >= 0 (0: no limit), got {getattr(self, key)}")
         if self.workers < 1 or self.threads_per_worker < 1 or self.branches_per_batch < 1:
             raise ConfigError(
                 "runner.workers, runner.threads_per_worker and runner.branches_per_batch must be >= 1, got "

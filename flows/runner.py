@@ -80,7 +80,11 @@ def execute(cfg: SingerConfig, ctx: StageContext, nodes: list[Node], progress: S
                 progress.run_inline(n.name, n.label, store.done(n.name, n.key), lambda n=n: run_stage(n, ctx))
         return
     from tasks.prefect_tasks import submit
+    from tasks.stage import set_schedule
 
+    local = cfg.runner.kind == "local"
+    set_schedule({"planning": cfg.runner.planning_slots if local else 0,
+                  "dagger": cfg.runner.dagger_slots if local else 0}, nodes)
     with stage_runner(cfg), progress:
         futures: dict[str, object] = {}
         cached: set[int] = set()

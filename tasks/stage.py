@@ -14,7 +14,11 @@ body's output under it. Adding a stage is one declaration and one body.
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable, Mapping
+import heapq
+import itertools
+import threading
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -114,12 +118,87 @@ class StageContext:
         return self.store.path(node.stage.upstream_stage(role), node.upstream[role])
 
 
+class PriorityGate:
+    """At most `slots` holders at once; a freed slot goes to the waiter with the lowest priority value.
+
+    Why: Prefect's thread pool starts every stage whose inputs are ready at once. With 60+ targets, all their
+    centroid, tree and trajectory stages then share two cores and the GIL, each finishing only after all of
+    them (a minute and more), while the rollout chain, the critical path (CasADi's process lock serialises
+    it), waits for its first batch. Gated and taken in plan order (the plan lists each target's chain before
+    the next target's), the first rollouts can start seconds in and each next batch is ready in time.
+    """
+
+    def __init__(self, slots: int) -> None:
+        self.slots = slots
+        self._free = slots
+        self._waiting: list[tuple[int, int]] = []
+        self._cv = threading.Condition()
+        self._tie = itertools.count()
+
+    @contextmanager
+    def hold(self, priority: int) -> Iterator[None]:
+        if self.slots <= 0:  # no limit
+            yield
+            return
+        with self._cv:
+            me = (priority, next(self._tie))
+            heapq.heappush(self._waiting, me)
+            try:
+                while self._free == 0 or self._waiting[0] != me:
+                    self._cv.wait()
+            except BaseException:  # interrupted while queued: leave the line, or it blocks everyone behind
+                self._waiting.remove(me)
+                heapq.heapify(self._waiting)
+                self._cv.notify_all()
+                raise
+            heapq.heappop(self._waiting)
+            self._free -= 1
+            self._cv.notify_all()  # the next in line may take a slot that is still free
+        try:
+            yield
+        finally:
+            with self._cv:
+                self._free += 1
+                self._cv.notify_all()
+
+
+# Gated stage families: the short planning stages in front of the rollout chain, and DAgger's flights (52 of them
+# at once shared two cores and the GIL, so each round's last flight ended ~10 min in; a few at a time, one flies
+# while another relabels under CasADi's lock).
+GATES = {"centroid": "planning", "tree": "planning", "trajectories": "planning", "dagger_fly": "dagger"}
+_gates: dict[str, PriorityGate] = {}
+_priority: dict[str, int] = {}
+
+
+def set_schedule(slots: Mapping[str, int], order: list[Node]) -> None:
+    """Gate each family of `GATES` to `slots[family]` stages at once in this process (0 or absent: no gate),
+    first come in `order` (the plan's submission order). Only scheduling: no key, output or record changes."""
+    global _gates, _priority
+    _gates = {family: PriorityGate(n) for family, n in slots.items()}
+    _priority = {n.key: i for i, n in enumerate(order)}
+
+
 def run_stage(node: Node, ctx: StageContext) -> dict:
-    """The stage record of `node`: read from the store, or computed by its body and published under its key."""
+    """The stage record of `node`: read from the store, or computed by its body and published under its key.
+
+    Gated stages wait for a slot of their family's `PriorityGate` first. The body runs on `ctx.threads` torch
+    threads unless it sets its own (training does, on its own thread): a pool thread that ran torch at the
+    process default would keep an OpenMP team, and extra teams slow every other one (tasks/training.py)."""
     store = ctx.store
     if store.done(node.name, node.key):
         return store.record(node.name, node.key)
-    return store.publish(node.name, node.key, lambda tmp: node.stage.body(ctx, node, tmp), node.config, node.upstream)
+    from singer_core.threads import torch_threads
+
+    gate = _gates.get(GATES.get(node.name, ""), _NO_GATE)
+    with gate.hold(_priority.get(node.key, len(_priority))):
+        if store.done(node.name, node.key):  # another process published it while this one waited
+            return store.record(node.name, node.key)
+        with torch_threads(ctx.threads):
+            return store.publish(node.name, node.key, lambda tmp: node.stage.body(ctx, node, tmp), node.config,
+                                 node.upstream)
+
+
+_NO_GATE = PriorityGate(0)
 
 
 def drop(obj: Any, *names: str) -> dict:

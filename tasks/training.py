@@ -7,9 +7,14 @@ and its ONNX export. A diagnostic rung: its stages log no MLflow runs of their o
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import json
+import queue
+import threading
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any, TypeVar
 
 from singer_core.data import DatasetError, VerifyReport, verify_dataset
 from singer_core.policy.params import TrainParams
@@ -18,7 +23,42 @@ from tasks.scene import load_centroid
 from tasks.stage import Node, Stage, StageContext, drop, node
 from tasks.tracking import log_dataset, mlflow_run
 
+T = TypeVar("T")
+
 VERIFIED_STAMP = "dataset.zarr.verified.json"  # beside dataset.zarr in the dataset stage's folder
+
+# Every training stage of a process fits on this one thread. torch's OpenMP runtime (libgomp) keeps a team of
+# worker threads for each thread that ever ran a parallel region, and once its teams hold more threads than the
+# machine has cores it stops spinning between regions: each conv, matmul and Adam step then waits for sleeping
+# workers to wake. Fitted on whichever Prefect pool thread ran the stage, the standard preset's command stages
+# trained at 1,379 samples/s against 3,000-4,600 in a fresh process (2-core Intel box); one thread keeps one team.
+# A daemon thread: a run interrupted mid-epoch exits without waiting for the epoch (an executor's thread is joined
+# at exit).
+_JOBS: queue.SimpleQueue = queue.SimpleQueue()
+_TRAINER: threading.Thread | None = None
+_TRAINER_LOCK = threading.Lock()
+
+
+def _serve() -> None:
+    while True:
+        fn, args, kwargs, fut = _JOBS.get()
+        if fut.set_running_or_notify_cancel():
+            try:
+                fut.set_result(fn(*args, **kwargs))
+            except BaseException as e:  # handed to the stage thread, which raises it
+                fut.set_exception(e)
+
+
+def _on_trainer(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
+    """fn(*args, **kwargs) on the training thread (training stages queue for it); its exceptions propagate."""
+    global _TRAINER
+    with _TRAINER_LOCK:
+        if _TRAINER is None or not _TRAINER.is_alive():
+            _TRAINER = threading.Thread(target=_serve, name="singer-train", daemon=True)
+            _TRAINER.start()
+    fut: concurrent.futures.Future = concurrent.futures.Future()
+    _JOBS.put((fn, args, kwargs, fut))
+    return fut.result()
 
 
 def _verified(ctx: StageContext, n: Node) -> VerifyReport:
@@ -48,19 +88,22 @@ def _train_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
     with mlflow_run(stage, ctx.resolved, tags) as run:
         log_dataset(ds_path, report.content_digest, n.upstream["dataset"])  # lineage: the Dataset column
 
-        def on_epoch(st: str, epoch: int, metrics: dict) -> None:
+        run_id = run.info.run_id
+
+        def on_epoch(st: str, epoch: int, metrics: dict) -> None:  # on the training thread: the run by its id
             mlflow.log_metrics({f"{st}/{k}": float(v) for k, v in metrics.items()
-                                if isinstance(v, (int, float)) and k != "epoch"}, step=epoch)
+                                if isinstance(v, (int, float)) and k != "epoch"}, step=epoch, run_id=run_id)
             fault_point(f"{stage}.epoch")  # test hook (tasks/faults.py)
 
         if stage == TRAIN_HISTORY.name:
             init = ctx.input(n, "init") / "command.pt" if "init" in n.upstream else None  # DAgger: warm start
-            result = fit(ds_path, train, tmp, ctx.device, on_epoch=on_epoch, stages=("history",), init_checkpoint=init)
+            result = _on_trainer(fit, ds_path, train, tmp, ctx.device, on_epoch=on_epoch, stages=("history",),
+                                 init_checkpoint=init)
             best = result.best_val_loss["history"]
         else:
-            result = fit(ds_path, train, tmp, ctx.device, on_epoch=on_epoch, stages=("command",),
-                         history_checkpoint=ctx.input(n, "history") / "history.pt",
-                         probe_goals=_goals(ctx, n) if "targets" in n.inputs else None)
+            result = _on_trainer(fit, ds_path, train, tmp, ctx.device, on_epoch=on_epoch, stages=("command",),
+                                 history_checkpoint=ctx.input(n, "history") / "history.pt",
+                                 probe_goals=_goals(ctx, n) if "targets" in n.inputs else None)
             best = result.best_val_loss["command"]
         mlflow.log_metrics({"best_val_loss": best, "train_samples": result.num_train_samples,
                             "val_samples": result.num_val_samples})
@@ -177,8 +220,8 @@ def _state_train_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
 
     report = _verified(ctx, n)
     goals = _goals(ctx, n)
-    result = fit(report.path, n.inputs["train"], tmp, ctx.device, stages=("command",),
-                 history_checkpoint=ctx.input(n, "history") / "history.pt", goals=goals)
+    result = _on_trainer(fit, report.path, n.inputs["train"], tmp, ctx.device, stages=("command",),
+                         history_checkpoint=ctx.input(n, "history") / "history.pt", goals=goals)
     (Path(tmp) / "history.json").write_text(json.dumps(result.history, indent=1))
     return {"best_val_loss": result.best_val_loss["command"], "samples_per_s": result.samples_per_s,
             "train_samples": result.num_train_samples, "val_samples": result.num_val_samples,

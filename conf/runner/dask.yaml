@@ -3,6 +3,8 @@ workers: 2               # LocalCluster worker processes (one per core here)
 threads_per_worker: 1
 address: ""              # tcp://host:port attaches to an existing Dask cluster (Slurm, Kubernetes, ...)
 branches_per_batch: 8
+planning_slots: 1        # (local only: Dask schedules its own workers)
+dagger_slots: 3          # (local only: Dask schedules its own workers)
 dask:                    # Dask settings while a run lasts (they shape the LocalCluster started here)
   distributed:
     nanny:

@@ -3,4 +3,6 @@ workers: 1               # (Dask only)
 threads_per_worker: 1    # torch CPU threads for the render stages (1, as runner=local: the same numbers bit for bit)
 address: ""              # (Dask only)
 branches_per_batch: 8    # branches per rollout / render / shard stage instance
+planning_slots: 1        # (local only)
+dagger_slots: 3          # (local only)
 dask: {}                 # (Dask only)

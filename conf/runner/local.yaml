@@ -3,4 +3,6 @@ workers: 1               # (Dask only)
 threads_per_worker: 1    # (Dask only)
 address: ""              # (Dask only) tcp://host:port of an existing scheduler; "" starts a LocalCluster
 branches_per_batch: 8    # branches per rollout / render / shard task (coarse: Prefect costs tens of ms a task)
+planning_slots: 1        # centroid / tree / trajectory stages at once, in plan order (0: all ready ones)
+dagger_slots: 3          # DAgger flight stages at once, in plan order: one flies while another relabels
 dask: {}                 # (Dask only) Dask settings while a run lasts; see dask.yaml

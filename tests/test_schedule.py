@@ -1,0 +1,76 @@
+"""The planning gate (tasks.stage.PriorityGate): at most `slots` holders, freed slots go lowest priority first,
+and run_stage gates only the planning stages."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from tasks.stage import PriorityGate
+
+
+def _run_all(gate: PriorityGate, priorities: list[int], hold_s: float = 0.02) -> tuple[list[int], int]:
+    """Start one thread per priority while a first holder blocks the gate; return the order they entered in and
+    the most holders seen at once."""
+    order, active, peak, lock = [], [0], [0], threading.Lock()
+    release = threading.Event()
+
+    def first() -> None:
+        with gate.hold(-1):
+            release.wait(5)
+
+    def worker(p: int) -> None:
+        with gate.hold(p):
+            with lock:
+                order.append(p)
+                active[0] += 1
+                peak[0] = max(peak[0], active[0])
+            time.sleep(hold_s)
+            with lock:
+                active[0] -= 1
+
+    blocker = threading.Thread(target=first)
+    blocker.start()
+    time.sleep(0.05)
+    threads = [threading.Thread(target=worker, args=(p,)) for p in priorities]
+    for t in threads:  # all queue behind the blocker, in an order unrelated to their priority
+        t.start()
+    time.sleep(0.1)
+    release.set()
+    for t in [blocker, *threads]:
+        t.join(5)
+    return order, peak[0]
+
+
+def test_one_slot_serves_the_lowest_priority_first():
+    order, peak = _run_all(PriorityGate(1), [5, 3, 9, 0, 7, 1])
+    assert order == [0, 1, 3, 5, 7, 9] and peak == 1
+
+
+def test_two_slots_never_admit_three():
+    order, peak = _run_all(PriorityGate(2), list(range(10))[::-1], hold_s=0.05)
+    assert sorted(order) == list(range(10)) and peak == 2
+
+
+def test_zero_slots_is_no_gate():
+    _, peak = _run_all(PriorityGate(0), [1, 2, 3, 4], hold_s=0.2)
+    assert peak == 4
+
+
+def test_an_interrupted_waiter_leaves_the_line(monkeypatch):
+    gate = PriorityGate(1)
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt  # as a signal arriving while the thread is queued
+
+    with gate.hold(0):
+        monkeypatch.setattr(gate._cv, "wait", interrupted)
+        with pytest.raises(KeyboardInterrupt):
+            with gate.hold(1):
+                pass
+        monkeypatch.undo()
+        assert not gate._waiting
+    with gate.hold(2):  # the slot is free again and nobody is queued in front
+        assert gate._free == 0
