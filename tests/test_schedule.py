@@ -74,3 +74,31 @@ def test_an_interrupted_waiter_leaves_the_line(monkeypatch):
         assert not gate._waiting
     with gate.hold(2):  # the slot is free again and nobody is queued in front
         assert gate._free == 0
+
+
+def test_training_runs_on_one_thread_whoever_asks_and_errors_come_back():
+    """Every training stage fits on the same thread (one OpenMP team for torch), not on the pool thread that ran
+    the stage; a failure inside the fit reaches the stage's thread."""
+    from tasks.training import _on_trainer
+
+    seen, errors = [], []
+
+    def ask() -> None:
+        seen.append((threading.get_ident(), _on_trainer(threading.get_ident)))
+
+    callers = [threading.Thread(target=ask) for _ in range(4)]
+    for t in callers:
+        t.start()
+    for t in callers:
+        t.join(10)
+    trainers = {ran for _, ran in seen}
+    assert len(seen) == 4 and len(trainers) == 1 and not trainers & {asked for asked, _ in seen}
+
+    def fails() -> None:
+        raise ValueError("bad epoch")
+
+    try:
+        _on_trainer(fails)
+    except ValueError as e:
+        errors.append(str(e))
+    assert errors == ["bad epoch"] and _on_trainer(threading.get_ident) in trainers  # the thread lives on
