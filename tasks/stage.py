@@ -167,6 +167,7 @@ class PriorityGate:
 # while another relabels under CasADi's lock).
 GATES = {"centroid": "planning", "tree": "planning", "trajectories": "planning", "dagger_fly": "dagger"}
 _gates: dict[str, PriorityGate] = {}
+_NO_GATE = PriorityGate(0)  # stages of no gated family
 _priority: dict[str, int] = {}
 
 
@@ -197,8 +198,6 @@ def run_stage(node: Node, ctx: StageContext) -> dict:
             return store.publish(node.name, node.key, lambda tmp: node.stage.body(ctx, node, tmp), node.config,
                                  node.upstream)
 
-
-_NO_GATE = PriorityGate(0)
 
 
 def drop(obj: Any, *names: str) -> dict:
