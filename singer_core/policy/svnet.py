@@ -17,6 +17,7 @@ plain types and tensors (state_dict + JSON-able config) that loads with `weights
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -44,8 +45,43 @@ def mlp(sizes: list[int], dropout: float = 0.0, last_act: bool = False) -> nn.Se
         if i < len(sizes) - 2 or last_act:
             layers.append(nn.ReLU())
             if dropout > 0:
-                layers.append(nn.Dropout(dropout))
+                layers.append(Dropout(dropout))
     return nn.Sequential(*layers)
+
+
+class Dropout(nn.Module):
+    """Inverted dropout that draws its masks from `generator` (the training's own), not torch's process-wide one.
+
+    Training runs beside other stages in one process; anything they draw from the global generator (building a
+    network, say) would otherwise shift the masks, and one seed would stop giving one model."""
+
+    def __init__(self, p: float) -> None:
+        super().__init__()
+        self.p = p
+        self.generator: torch.Generator | None = None
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.training or self.p == 0:
+            return x
+        keep = torch.rand(x.shape, generator=self.generator, device=x.device, dtype=x.dtype) >= self.p
+        return x * keep / (1.0 - self.p)
+
+    def extra_repr(self) -> str:
+        return f"p={self.p}"
+
+
+def seed_modules(module: nn.Module, init: torch.Generator | None = None, dropout: torch.Generator | None = None) -> None:
+    """Give `module` weights drawn from `init` (torch's default schemes for Linear and Conv2d) and/or point its
+    dropout layers at `dropout`: a seeded training that reads nothing from torch's global generator."""
+    for m in module.modules():
+        if init is not None and isinstance(m, nn.Linear | nn.Conv2d):
+            nn.init.kaiming_uniform_(m.weight, a=math.sqrt(5), generator=init)  # as reset_parameters does
+            if m.bias is not None:
+                fan_in, _ = nn.init._calculate_fan_in_and_fan_out(m.weight)
+                bound = 1.0 / math.sqrt(fan_in) if fan_in > 0 else 0.0
+                nn.init.uniform_(m.bias, -bound, bound, generator=init)
+        if dropout is not None and isinstance(m, Dropout):
+            m.generator = dropout
 
 
 class Fire(nn.Module):

@@ -50,6 +50,7 @@ from singer_core.policy.svnet import (
     SVNet,
     load_checkpoint,
     save_checkpoint,
+    seed_modules,
 )
 from singer_core.threads import torch_threads
 
@@ -280,8 +281,9 @@ def _train(
     out = Path(out_dir)
     ds = dataset if isinstance(dataset, SingerDataset) else SingerDataset.open(dataset)
     cfg = params.model_config(ds.params.image_height, ds.params.image_width)
-    torch.manual_seed(params.seed)
-    np.random.seed(params.seed % 2**32)
+    # Every draw comes from generators of this call: the process's global ones are shared with the stages that
+    # run beside training, and their draws would make one seed give different models (the fault test's twin runs).
+    init = torch.Generator().manual_seed(params.seed)
 
     # -- data: every item read once into tensors, items split by trajectory ----------------------
     t_prep = time.perf_counter()
@@ -312,15 +314,18 @@ def _train(
         model, _ = load_checkpoint(init_checkpoint, expected=cfg)  # warm start: weights and normalisation kept
     elif model is None:
         model = SVNet(cfg)
+        seed_modules(model, init)
         stats = compute_normalization(tensors, train_idx)
         model.set_normalization({k: v for k, v in stats.items() if k in model.normalized})
     if goals is not None:  # the state variant: the same history encoder, the goal in place of the vision feature
         model = StateSVNet.from_history(model)
+        seed_modules(model.command, init)  # the fresh head; the history encoder is the checkpoint's
         model.set_normalization({"goal": compute_normalization(tensors, train_idx)["goal"]})
     probe = None
     if probing:
         mean, std = compute_normalization(tensors, train_idx)["goal"]
         probe = GoalProbe(model.cfg.vision_dim, mean, std)
+        seed_modules(probe, init)
     model.to(dev)
     if probe is not None:
         probe.to(dev)
@@ -347,6 +352,8 @@ def _train(
         opt = torch.optim.Adam([p for m in [*trained, *([stage_probe] if stage_probe else [])] for p in m.parameters()],
                                lr=params.lr, weight_decay=params.weight_decay, fused=True)  # one kernel for all
         gen = torch.Generator().manual_seed(params.seed * 1000 + STAGES.index(stage))
+        masks = torch.Generator(device=dev).manual_seed(params.seed * 1000 + 500 + STAGES.index(stage))
+        seed_modules(model, dropout=masks)
         t_prep = time.perf_counter()
         tables = stage_tables(model, stage, tensors, dev, params.data_on_device, stage_probe)
         result.prepare_s += time.perf_counter() - t_prep

@@ -147,6 +147,18 @@ def test_same_seed_gives_identical_weights(data, tmp_path):
     assert not all(torch.equal(sd[0][k], sd[2][k]) for k in sd[0])
 
 
+def test_a_seed_gives_one_model_whatever_else_draws_from_torchs_global_generator(data, tmp_path):
+    """Training shares its process with other stages (they build networks, which draws from torch's global
+    generator): with dropout on, draws made between its epochs must not change the weights."""
+    p = TrainParams(epochs_history=2, epochs_command=2, max_batches_per_epoch=3, **{**FAST, "dropout": 0.3})
+    sd = []
+    for i, draws in enumerate((0, 1000)):
+        torch.manual_seed(100 + i)
+        res = train(data, p, tmp_path / str(i), on_epoch=lambda *_, n=draws: torch.rand(n))
+        sd.append(read_checkpoint(res.checkpoints["command"])["state_dict"])
+    assert all(torch.equal(sd[0][k], sd[1][k]) for k in sd[0])
+
+
 def test_checkpoint_round_trip_with_weights_only(stage1, data):
     _, res, _ = stage1
     raw = torch.load(res.checkpoints["history"], weights_only=True)
