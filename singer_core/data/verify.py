@@ -30,6 +30,7 @@ import hashlib
 import json
 import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -292,9 +293,17 @@ def verify_dataset(path: str | os.PathLike[str], stamp: str | os.PathLike[str] |
     ds = SingerDataset.open(path)
     report = VerifyReport(path, samples=ds.num_samples, windows=ds.num_windows,
                           parts=len(ds.attrs.get("parts", [])))
-    _check_files(ds, report)
-    if _check_counts(ds, report):
-        _check_values(ds, report)
+    # The file hashes and the decoded values are independent passes over the same bytes: run them side by side
+    # (hashlib and the Blosc decoder release the GIL on large buffers), the file problems listed first as before.
+    files = VerifyReport(path, samples=0, windows=0, parts=0)
+    with ThreadPoolExecutor(1, thread_name_prefix="singer-verify") as pool:
+        hashing = pool.submit(_check_files, ds, files)
+        if _check_counts(ds, report):
+            _check_values(ds, report)
+        hashing.result()
+    report.problems[:0] = files.problems
+    report.notes[:0] = files.notes
+    report.files = files.files
     if stamp is not None and stats is not None and report.ok and report.content_digest is not None:
         _write_stamp(path, Path(stamp), report, stats, began_ns)
     return report
