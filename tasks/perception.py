@@ -50,7 +50,9 @@ def _perceive_slice(inputs: dict) -> dict:
     """Semantic field: camera, render and normaliser. CLIPSeg adds what changes its numbers — the weights'
     and export's content, engine, score, render scale — and leaves out where files live and batch sizes."""
     p: PerceptionParams = inputs["perception"]
-    perception = drop(p, "rate_hz", "clipseg")
+    # The rate changes the data only when data generation perceives at it (data_at_rate); off, both stay out, so
+    # the shards keep the keys they had before the option existed.
+    perception = drop(p, "clipseg") if p.data_at_rate else drop(p, "rate_hz", "clipseg", "data_at_rate")
     if p.backend == "clipseg":
         c = p.clipseg
         what = {"engine": c.engine, "score": c.score, "render_scale": c.render_scale,
@@ -76,15 +78,16 @@ def _rollouts_folder(ctx: StageContext, n: Node) -> Path:
     return ctx.store.path(n.inputs["rollouts_stage"], n.upstream["rollouts"])
 
 
-def _perceive(ctx: StageContext, n: Node, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Render + perceive states [R, T, 10]: images [R, T, 3, H, W] uint8 and semantic [R, T, H, W] float32.
+def _perceive(ctx: StageContext, n: Node, states: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Render + perceive states [R, T, 10] at times t [T]: images [R, T, 3, H, W] uint8 and semantic [R, T, H, W]
+    float32; with perception.data_at_rate only the steps the on-board clock perceives are rendered, the others hold.
 
     CLIPSeg frames are RGB renders at `render_camera`'s resolution; the semantic field renders the query's
     similarity channel. ctx.threads pins torch's CPU threads while rendering: more threads than free cores
     makes CPU splatting 10-50x slower."""
     import torch  # here, not at the top: planning (`singer status`) imports this module without torch
 
-    from singer_core.perception.factory import make_backend, perceive_sequences, render_camera
+    from singer_core.perception.factory import make_backend, onboard_steps, perceive_sequences, render_camera
     from singer_core.threads import torch_threads
 
     inp = n.inputs
@@ -100,7 +103,8 @@ def _perceive(ctx: StageContext, n: Node, states: np.ndarray) -> tuple[np.ndarra
                            ctx.device, clipseg=clipseg, weights_digest=inp["weights_digest"])
     sim = torch.as_tensor(scores, dtype=torch.float32, device=str(getattr(renderer, "device", ctx.device)))
     with torch_threads(ctx.threads):
-        return perceive_sequences(backend, renderer, camera, states, sim)
+        due = onboard_steps(t, perception.rate_hz) if perception.data_at_rate else None
+        return perceive_sequences(backend, renderer, camera, states, sim, due=due)
 
 
 def _shard_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
@@ -112,7 +116,7 @@ def _shard_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
     r, t = ro["states"].shape[:2]
     if r == 0:
         return {"samples": 0}
-    images, semantic = _perceive(ctx, n, ro["states"].astype(np.float64))
+    images, semantic = _perceive(ctx, n, ro["states"].astype(np.float64), ro["t"])
     sid, qid = stable_id("scene", ids["scene"]), stable_id("query", ids["query"])
     rep = lambda a: np.repeat(np.asarray(a, np.int32), t)  # noqa: E731 - per-rollout id -> per-sample
     batch = {
@@ -145,7 +149,8 @@ def _shard_slice(inputs: dict) -> dict:
 
 
 SHARD = Stage("shard", "render + perceive + shard", "4", "perception",
-              "camera, render (without max_batch), perception (without rate_hz; CLIPSeg: weights and export content), "
+              "camera, render (without max_batch), perception (rate_hz only with data_at_rate; CLIPSeg: weights and "
+              "export content), "
               "dataset, the target's scene and query names, source (a DAgger round; only when nonzero)",
               {"scene": "scene", "centroid": "centroid", "rollouts": "rollouts"}, _shard_body, _shard_slice)
 # shard 2: parts record their action bounds (checked again by `singer verify`)

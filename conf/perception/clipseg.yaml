@@ -5,7 +5,8 @@
 backend: clipseg
 normalizer: max     # running max over the flight, as the semantic field and runtime.normalizer_mode (they must agree)
 eps: 1.0e-6         # floor of the normaliser's denominator (a flat first frame maps to 0, not NaN)
-rate_hz: 12.0       # perception rate on board (reference hardware); data generation perceives every step
+rate_hz: 12.0       # perception rate on board (reference hardware)
+data_at_rate: false # true: data generation perceives at rate_hz as well and holds the frame in between, as on board
 clipseg:
   weights: models/clipseg-rd64-refined  # checkpoint folder in Hugging Face layout (relative to the working directory)
   engine: torch       # torch | onnx (onnxruntime session of `singer perception export`)

@@ -2,4 +2,5 @@
 backend: semantic_field
 normalizer: max   # running max over a rollout, as the paper normalises against the highest score seen in flight
 eps: 1.0e-6       # floor of the normaliser's denominator (a flat first frame maps to 0, not NaN)
-rate_hz: 12.0     # perception rate on board (reference hardware); data generation perceives every step
+rate_hz: 12.0     # perception rate on board (reference hardware)
+data_at_rate: false  # true: data generation perceives at rate_hz as well and holds the frame in between, as on board

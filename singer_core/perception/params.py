@@ -81,7 +81,8 @@ PERCEPTION_BACKENDS = ("semantic_field", "clipseg")
 class PerceptionParams:
     """backend: semantic_field | clipseg; normalizer: running "max" (the paper) or "minmax" over a
     rollout; eps: floor of the normaliser's denominator; rate_hz: how often perception updates on
-    board (the runtime loop; data generation perceives every control step); clipseg: the CLIPSeg
+    board (the runtime loop); data_at_rate: data generation perceives at rate_hz too and holds the frame
+    in between, as the runtime does (False: a fresh frame every control step); clipseg: the CLIPSeg
     section (conf/perception/clipseg.yaml; None for the semantic field)."""
 
     backend: str
@@ -89,6 +90,7 @@ class PerceptionParams:
     eps: float
     rate_hz: float
     clipseg: CLIPSegParams | None = None
+    data_at_rate: bool = False
 
     def __post_init__(self) -> None:
         if self.backend not in PERCEPTION_BACKENDS:

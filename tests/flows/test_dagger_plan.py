@@ -81,3 +81,22 @@ def test_how_the_expert_is_compiled_is_in_no_key(plans):
                                  "expert.codegen_flags=[-O2]", "expert.cache_dir=/nonexistent-dagger-plan/cc"]))
     assert keys(how) == keys(plans[1])
     assert {n.name for n in plans[1].nodes()} >= {"rollouts", "dagger_fly", "evaluate_split"}
+
+
+def test_perceiving_data_at_the_onboard_rate_changes_the_shards_and_only_then_the_rate_does(plans):
+    """perception.data_at_rate off (the default) leaves every key as it was, rate_hz included: the shards perceive
+    every step. On, the expert's and the rounds' shards change, and so does everything trained on them; the rate
+    then names which steps carry a new frame, so it is in their keys."""
+    def shards(plan, expert_only: bool = False) -> set[str]:
+        return {n.key for n in plan.nodes() if n.name == "shard" and not (expert_only and n.inputs["source"])}
+
+    p1 = plans[1]
+    assert keys(make_plan(load_config([*QUICK, "dagger.rounds=1", "perception.data_at_rate=false"]))) == keys(p1)
+    rate = make_plan(load_config([*QUICK, "dagger.rounds=1", "perception.rate_hz=10", "runtime.perception_hz=10"]))
+    assert shards(rate, expert_only=True) == shards(p1, expert_only=True)  # a round's flights read the rate anyway
+    held = make_plan(load_config([*QUICK, "dagger.rounds=1", "perception.data_at_rate=true"]))
+    assert shards(held).isdisjoint(shards(p1)) and len(shards(held)) == len(shards(p1))
+    assert {n.key for n in held.learning}.isdisjoint(n.key for n in p1.learning)
+    held_rate = make_plan(load_config([*QUICK, "dagger.rounds=1", "perception.data_at_rate=true", "perception.rate_hz=10",
+                                        "runtime.perception_hz=10"]))
+    assert shards(held_rate).isdisjoint(shards(held))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from singer_core.perception.factory import make_backend, perceive_sequences, render_camera
@@ -66,3 +67,35 @@ def test_semantic_field_sequences_equal_step_by_step_perception():
         step = RenderOutput(rgb=frames.rgb[:0], depth=frames.depth[:0], alpha=frames.alpha[:0], channels=ch[:, k])
         state, img, raw = backend.perceive(state, step)
         assert np.array_equal(img, images[:, k]) and np.array_equal(raw, semantic[:, k])
+
+
+def test_data_perceived_at_the_onboard_rate_is_what_the_runtime_sees():
+    """perception.data_at_rate: only the steps of the 12 Hz on-board clock are rendered, the others hold the last
+    frame, and the images are the very ones `PolicyRuntime` holds when it is flown through the same states."""
+    from singer_core.perception.factory import onboard_steps
+    from singer_core.policy import PolicyRuntime, RuntimeParams
+    from tests.policy.test_svnet import CFG, random_model
+
+    h, w = CFG.image_height, CFG.image_width
+    cam, rp = CameraParams(w, h, 80.0, 0.05, 50.0), RenderParams()
+    p = PerceptionParams("semantic_field", "max", 1e-6, 12.0, data_at_rate=True)
+    scene, states = box_scene(), rollout_states(2, 20)
+    t = (np.arange(20) * 0.05).astype(np.float32)  # as rollouts.npz stores it
+    due = onboard_steps(t, p.rate_hz)
+    assert due[0] and due.sum() == 12 and set(np.diff(np.flatnonzero(due)).tolist()) == {1, 2}  # 1 s at 12 Hz
+    assert np.array_equal(onboard_steps(t + 3.0, p.rate_hz), due)  # the clock starts at the window's first step
+    backend, renderer = make_backend(p, "red chair", (h, w)), make_renderer(scene, cam, rp, "cpu")
+    sim = torch.as_tensor((scene.object_ids == 1).astype(np.float32))
+    images, semantic = perceive_sequences(backend, renderer, cam, states, sim, due=due)
+    _, every = perceive_sequences(backend, renderer, cam, states, sim)
+    np.testing.assert_allclose(semantic[:, due], every[:, due], atol=1e-6)  # the same views, rendered in other batches
+    held = np.flatnonzero(~due)
+    assert np.array_equal(images[:, held], images[:, held - 1]) and np.array_equal(semantic[:, held], semantic[:, held - 1])
+    assert not np.array_equal(semantic[:, 1:][:, due[1:]], semantic[:, :-1][:, due[1:]])  # the drone turns: new views
+    rt = PolicyRuntime(random_model(), RuntimeParams(control_hz=20.0, perception_hz=p.rate_hz))
+    state = rt.reset(2)
+    for k in range(20):  # the runtime is handed a frame every step and takes the ones its clock asks for
+        state = rt.observe(state, states[:, k], semantic[:, k], float(t[k]))
+        assert np.array_equal(state.image, images[:, k]), k
+    with pytest.raises(ValueError, match="step 0 due"):
+        perceive_sequences(backend, renderer, cam, states, sim, due=~due)
