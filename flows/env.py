@@ -111,7 +111,7 @@ def temporary_prefect_server(artifacts: str | os.PathLike) -> str | None:
     Without a server (neither `singer ui`'s nor PREFECT_API_URL), Prefect would start its own temporary one: a
     child that an atexit hook stops, so a `singer` killed with SIGKILL (the OOM killer, a scheduler) left it running
     with parent pid 1. This one is `flows.servers` run as a child that ends with its parent however the parent ends
-    (`flows.servers.die_with`). Call it from the main thread, just before a flow needs the API: the kernel's
+    (`tasks.lifetime.die_with`). Call it from the main thread, just before a flow needs the API: the kernel's
     parent-death signal follows the thread that started the child. Returns the API URL, or None when a server was
     configured already. The server's output goes to `<artifacts>/logs/prefect-temporary.log`.
     """

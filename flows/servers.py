@@ -9,13 +9,13 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 import urllib.request
 from pathlib import Path
 
 from flows.env import SERVER_FILE
 from singer_core.errors import SingerError
+from tasks.lifetime import die_with
 
 
 def _wait(url: str, timeout: float, proc: subprocess.Popen, what: str, log: Path) -> None:
@@ -123,33 +123,6 @@ def serve_forever(artifacts: str | os.PathLike, info: dict) -> None:
 
 
 # --- the temporary server's process ------------------------------------------------------------------
-PR_SET_PDEATHSIG = 1  # linux/prctl.h
-
-
-def die_with(parent: int, grace_s: float = 10.0) -> None:
-    """Make this process end when `parent` does, however it ends (kill -9 included).
-
-    On Linux the kernel sends SIGTERM the moment the parent dies (prctl PR_SET_PDEATHSIG); everywhere a daemon
-    thread also watches for the re-parenting (the parent's pid is no longer ours) and sends the same SIGTERM.
-    Either way, whatever still runs `grace_s` later (a graceful shutdown that hangs) is ended with os._exit.
-    """
-    if sys.platform == "linux":
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        if libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0) != 0:
-            raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
-
-    def watch() -> None:
-        while os.getppid() == parent:  # checked after prctl: a parent that died before it is seen here
-            time.sleep(0.5)
-        os.kill(os.getpid(), signal.SIGTERM)
-        time.sleep(grace_s)
-        os._exit(1)
-
-    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
-
-
 def _temporary_prefect_server(parent: int, port: int) -> None:
     """The Prefect API (no UI, ephemeral services: what Prefect's own temporary server runs) on loopback:port,
     for as long as `parent` lives."""

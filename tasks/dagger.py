@@ -130,9 +130,17 @@ def _fly_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
         held = fly(lambda a: PolicyController(runtime), f"dagger{k} held-out", d.starts, d.starts + d.held_out)
     fly_s = time.perf_counter() - t0
     t1 = time.perf_counter()
-    emap = ExpertMap.build(tree, sc.opaque_points(inp["sim"].collision_min_opacity))
-    with CASADI_LOCK:
-        batch = dagger_batch(expert, emap, flights, inp["window_steps"], inp["drone"].dt)
+    solid = sc.opaque_points(inp["sim"].collision_min_opacity)
+    if ctx.relabel_processes > 0:  # beside the flights, in a process of its own (tasks.relabel)
+        from tasks.relabel import relabel_job, relabel_pool
+
+        batch = relabel_pool(ctx.relabel_processes).submit(
+            relabel_job, inp["expert"], inp["drone"], inp["tree_expert"], inp["trajectory"],
+            str(ctx.input(n, "tree") / "tree.npz"), solid, flights, inp["window_steps"], inp["drone"].dt).result()
+    else:
+        emap = ExpertMap.build(tree, solid)
+        with CASADI_LOCK:
+            batch = dagger_batch(expert, emap, flights, inp["window_steps"], inp["drone"].dt)
     relabel_s = time.perf_counter() - t1
     ids = (k * ROUND_IDS + batch.branch_ids).astype(np.int32)
     np.savez(tmp / "rollouts.npz", states=batch.states, actions=batch.actions, theta=batch.theta, t=batch.t,

@@ -103,3 +103,24 @@ def test_the_state_rung_trains_on_the_rounds_aggregate_from_the_rounds_history_e
     assert ckpt["config"]["command_input"] == "state"
     assert ckpt["meta"]["split_digest"] == hist["meta"]["split_digest"]
     assert ctx.store.record(export.name, export.key)["summary"]["max_abs_diff"] <= 1e-4
+
+
+def test_a_worker_process_relabels_the_flights_into_the_same_windows(round1, tmp_path):
+    from tasks.relabel import shutdown
+    from tasks.rollouts import load_rollouts
+    from tasks.stage import StageContext, run_stage
+
+    cfg, plan, ctx, records = round1
+    (fly,) = plan.dagger[0].fly
+    art = tmp_path / "art"
+    shutil.copytree(ctx.artifacts, art, ignore=shutil.ignore_patterns("dagger_fly"))
+    pooled = StageContext(str(art), threads=1, resolved=ctx.resolved, relabel_processes=1)
+    try:
+        rec = run_stage(fly, pooled)
+    finally:
+        shutdown()
+    assert rec["summary"]["labels"] == records[(fly.name, fly.key)]["summary"]["labels"] > 0
+    mine, theirs = load_rollouts(art / "cache" / fly.name / fly.key), load_rollouts(ctx.store.path(fly.name, fly.key))
+    assert mine.keys() == theirs.keys()
+    for k in theirs:
+        assert np.array_equal(mine[k], theirs[k]), k

@@ -85,7 +85,7 @@ def test_singer_killed_with_sigkill_leaves_no_prefect_server(tmp_path):
         singer.send_signal(signal.SIGKILL)
         singer.wait(30)
 
-        deadline = time.time() + 60  # the server's graceful shutdown is bounded (flows.servers.die_with)
+        deadline = time.time() + 60  # the server's graceful shutdown is bounded (tasks.lifetime.die_with)
         while (left := processes_with(marker)) and time.time() < deadline:
             time.sleep(0.5)
         assert not left, f"left running after singer was killed: {left}"
