@@ -112,6 +112,9 @@ class RunnerParams:
         if self.relabel_processes < 0:
             raise ConfigError(f"runner.relabel_processes must be >= 0 (0: relabel in the stage's thread), "
                               f"got {self.relabel_processes}")
+        if self.kind == "dask" and self.relabel_processes:
+            raise ConfigError(f"runner.relabel_processes={self.relabel_processes} with runner=dask: Dask's workers are "
+                              "daemon processes and may not start their own; leave it 0 and add Dask workers instead")
         if self.workers < 1 or self.threads_per_worker < 1 or self.branches_per_batch < 1:
             raise ConfigError(
                 "runner.workers, runner.threads_per_worker and runner.branches_per_batch must be >= 1, got "

@@ -115,10 +115,14 @@ def test_a_worker_process_relabels_the_flights_into_the_same_windows(round1, tmp
     art = tmp_path / "art"
     shutil.copytree(ctx.artifacts, art, ignore=shutil.ignore_patterns("dagger_fly"))
     pooled = StageContext(str(art), threads=1, resolved=ctx.resolved, relabel_processes=1)
+    saved = os.environ.get("MLFLOW_TRACKING_URI")  # as the fixture: later tests count the session store's runs
     try:
         rec = run_stage(fly, pooled)
     finally:
         shutdown()
+        if saved is not None:
+            os.environ["MLFLOW_TRACKING_URI"] = saved
+            mlflow.set_tracking_uri(saved)
     assert rec["summary"]["labels"] == records[(fly.name, fly.key)]["summary"]["labels"] > 0
     mine, theirs = load_rollouts(art / "cache" / fly.name / fly.key), load_rollouts(ctx.store.path(fly.name, fly.key))
     assert mine.keys() == theirs.keys()
