@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     report = {"load_before": os.getloadavg()[0], "modes": {}}
     digests = {}
-    for mode in args.modes:
+    for mode in ["warm-up", *args.modes]:  # the warm-up pays the process's first MPC build, kernels and sessions
         root = args.work / f"p{mode}"
         shutil.rmtree(root, ignore_errors=True)
         (root / "cache").mkdir(parents=True)
@@ -58,14 +58,18 @@ def main(argv: list[str] | None = None) -> int:
                 subprocess.run(["cp", "-al", str(d), str(root / "cache" / d.name)], check=True)
         cfg = load_config(["experiment=standard", f"paths.artifacts={root}", *args.overrides])
         plan = make_plan(cfg)
-        nodes = plan.dagger[0].fly[::args.every]
+        nodes = plan.dagger[0].fly[::args.every] if mode != "warm-up" else plan.dagger[0].fly[1:2]
         ctx = StageContext(str(root), "cpu", 1, {"paths": {"artifacts": str(root)},
-                                                 "tracking": {"uri": f"sqlite:///{root / 'mlflow.db'}"}}, mode)
+                                                 "tracking": {"uri": f"sqlite:///{root / 'mlflow.db'}"}},
+                           0 if mode == "warm-up" else mode)
         t0, c0 = time.perf_counter(), _cpu()
         with ThreadPoolExecutor(3) as ex:
             recs = list(ex.map(run_stage, nodes, [ctx] * len(nodes)))
         shutdown()
         wall, cpu = time.perf_counter() - t0, _cpu() - c0
+        if mode == "warm-up":
+            shutil.rmtree(root, ignore_errors=True)
+            continue
         labels = sum(r["summary"]["labels"] for r in recs)
         digests[mode] = [hashlib.sha256((ctx.store.path(n.name, n.key) / "rollouts.npz").read_bytes()).hexdigest()
                          for n in nodes]
