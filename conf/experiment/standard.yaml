@@ -1,7 +1,7 @@
 # @package _global_
 # Standard preset: between quick and paper, meant to run end to end on a 2-core CPU box in about an hour.
 # 4 training scenes, 52 training queries (every object of those scenes but ground cover and what an evaluation split
-# asks for), 4 branches x 9 randomised 2 s windows per tree (~1,900 windows, ~70k expert samples), evaluated on the
+# asks for), 5 branches x 9 randomised 2 s windows per tree (~2,300 windows, ~90k expert samples), evaluated on the
 # SINGER paper's splits with 24 trials each:
 #   easy: training scenes and queries; medium: training scenes, queries never trained on;
 #   hard: an unseen scene (courtyard) with unseen queries; paraphrase: training queries asked in other words.
@@ -67,7 +67,7 @@ queries:
 planner:
   iterations: 2000
   branches:
-    num_branches: 4
+    num_branches: 5  # 4 -> 5 (90k expert samples): medium 33 -> 75 % goal, easy 54 -> 71 % (docs/flight.md, eleventh session)
 randomization:
   rollouts_per_branch: 9
 runner:
