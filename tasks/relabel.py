@@ -21,9 +21,9 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
+if TYPE_CHECKING:  # (no numpy here: a worker must set its thread count before numpy loads)
+    import numpy as np
 
-if TYPE_CHECKING:
     from singer_core.control.params import MPCParams, TreeExpertParams
     from singer_core.dynamics.params import DroneParams
     from singer_core.planning.params import TrajectoryParams
@@ -38,7 +38,8 @@ def _init_worker(parent: int) -> None:
     from tasks.lifetime import die_with
 
     die_with(parent)
-    os.environ.setdefault("OMP_NUM_THREADS", "1")  # one core's worth of work: no thread teams
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):  # before the first job imports numpy:
+        os.environ.setdefault(var, "1")  # one core's worth of work each, no thread teams
 
 
 def _expert(mpc: MPCParams, drone: DroneParams, tree_expert: TreeExpertParams, trajectory: TrajectoryParams):
