@@ -1,5 +1,5 @@
 """DAgger flight stages with the relabelling in the stage's thread (under CasADi's lock) vs in worker processes
-(`runner.relabel_processes`), three stages at a time as `runner.dagger_slots: 3` admits them; same labels checked.
+(`runner.mpc_processes`), three stages at a time as `runner.dagger_slots: 3` admits them; same labels checked.
 
     python benchmarks/bench_relabel_pool.py --artifacts DIR [--every 6] [--modes 0 1 2] [-- override ...]
 
@@ -34,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--artifacts", type=Path, required=True)
     ap.add_argument("--every", type=int, default=6, help="every n-th training target's round-1 flight stage")
-    ap.add_argument("--modes", type=int, nargs="+", default=[0, 1, 2], help="relabel_processes values")
+    ap.add_argument("--modes", type=int, nargs="+", default=[0, 1, 2], help="mpc_processes values")
     ap.add_argument("--work", type=Path, default=Path("/tmp/bench_relabel_pool"))
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args(argv)
@@ -43,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from flows.config import load_config
     from flows.plan import make_plan
-    from tasks.relabel import shutdown
+    from tasks.mpc_pool import shutdown
     from tasks.stage import StageContext, run_stage
 
     torch.set_num_threads(1)

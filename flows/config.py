@@ -85,8 +85,8 @@ class RunnerParams:
     planning_slots: (local only) centroid, tree and trajectory stages running at once, taken in plan order
         (`tasks.stage.PriorityGate`); 0 runs every ready one at once
     dagger_slots: (local only) DAgger flight stages running at once, in plan order; 0: every ready one
-    relabel_processes: worker processes that relabel DAgger flights beside them (`tasks.relabel`); 0 relabels in
-        the stage's thread under the CasADi lock
+    mpc_processes: worker processes for the MPC (`tasks.mpc_pool`): the expert rollouts and DAgger's relabelling;
+        0 solves in the stage's thread under the CasADi lock (one solve at a time per process)
     dask: Dask settings (nested, as in dask's YAML) set while a run lasts (kind dask): they reach the LocalCluster
         started here and its workers; an existing cluster keeps its own scheduler and worker settings
     """
@@ -98,7 +98,7 @@ class RunnerParams:
     branches_per_batch: int = MISSING
     planning_slots: int = MISSING
     dagger_slots: int = MISSING
-    relabel_processes: int = MISSING
+    mpc_processes: int = MISSING
     dask: dict[str, Any] = MISSING
 
     def __post_init__(self) -> None:
@@ -109,11 +109,11 @@ class RunnerParams:
         for key in ("planning_slots", "dagger_slots"):
             if getattr(self, key) < 0:
                 raise ConfigError(f"runner.{key} must be >= 0 (0: no limit), got {getattr(self, key)}")
-        if self.relabel_processes < 0:
-            raise ConfigError(f"runner.relabel_processes must be >= 0 (0: relabel in the stage's thread), "
-                              f"got {self.relabel_processes}")
-        if self.kind == "dask" and self.relabel_processes:
-            raise ConfigError(f"runner.relabel_processes={self.relabel_processes} with runner=dask: Dask's workers are "
+        if self.mpc_processes < 0:
+            raise ConfigError(f"runner.mpc_processes must be >= 0 (0: the MPC in the stage's thread), "
+                              f"got {self.mpc_processes}")
+        if self.kind == "dask" and self.mpc_processes:
+            raise ConfigError(f"runner.mpc_processes={self.mpc_processes} with runner=dask: Dask's workers are "
                               "daemon processes and may not start their own; leave it 0 and add Dask workers instead")
         if self.workers < 1 or self.threads_per_worker < 1 or self.branches_per_batch < 1:
             raise ConfigError(

@@ -36,7 +36,7 @@ def _setup(overrides: list[str] | None) -> tuple[Plan, StageContext]:
     dcfg = compose_config(overrides)
     cfg = to_typed(dcfg)
     ctx = StageContext(str(cfg.paths.artifacts), cfg.device, cfg.runner.threads_per_worker,
-                       OmegaConf.to_container(dcfg, resolve=True), cfg.runner.relabel_processes)
+                       OmegaConf.to_container(dcfg, resolve=True), cfg.runner.mpc_processes)
     return make_plan(cfg), ctx
 
 

@@ -114,10 +114,14 @@ def _fly_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
         return out
 
     t0 = time.perf_counter()
-    with CASADI_LOCK:  # the MPC is built (and, for β > 0, solved) under the lock: CasADi is not thread-safe
-        mpc = MPCExpert(inp["expert"], inp["drone"])
-        expert = TreeExpert(inp["tree_expert"], mpc, inp["trajectory"])
-    experts = ExpertController(expert, {(sc.name, query): tree}, inp["sim"].collision_min_opacity)
+    mpc = expert = experts = None
+    if beta > 0 or ctx.mpc_processes == 0:  # the stage's own expert flies (β > 0) or relabels (no worker processes)
+        with CASADI_LOCK:  # the MPC is built (and, for β > 0, solved) under the lock: CasADi is not thread-safe
+            mpc = MPCExpert(inp["expert"], inp["drone"])
+            expert = TreeExpert(inp["tree_expert"], mpc, inp["trajectory"])
+        if beta > 0:
+            experts = ExpertController(expert, {(sc.name, query): tree}, inp["sim"].collision_min_opacity)
+
     def mixed(a: int) -> MixedController:
         return MixedController(runtime, experts, beta, seed=coin_seed + a)
 
@@ -131,10 +135,10 @@ def _fly_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
     fly_s = time.perf_counter() - t0
     t1 = time.perf_counter()
     solid = sc.opaque_points(inp["sim"].collision_min_opacity)
-    if ctx.relabel_processes > 0:  # beside the flights, in a process of its own (tasks.relabel)
-        from tasks.relabel import relabel_job, relabel_pool
+    if ctx.mpc_processes > 0:  # beside the flights, in a process of its own (tasks.mpc_pool)
+        from tasks.mpc_pool import mpc_pool, relabel_job
 
-        batch = relabel_pool(ctx.relabel_processes).submit(
+        batch = mpc_pool(ctx.mpc_processes).submit(
             relabel_job, inp["expert"], inp["drone"], inp["tree_expert"], inp["trajectory"],
             str(ctx.input(n, "tree") / "tree.npz"), solid, flights, inp["window_steps"], inp["drone"].dt).result()
     else:
@@ -150,7 +154,7 @@ def _fly_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
     summary = {**batch.stats, "round": k, "beta": beta, "outcomes": outcomes,
                "held_out_goal_rate": float(np.mean(goal)) if goal else None, "held_out_flights": len(held),
                "held_out_collision_rate": float(np.mean([t.outcome == "collision" for t in held])) if held else None,
-               "fly_s": round(fly_s, 2), "relabel_s": round(relabel_s, 2), "expert_codegen": mpc.compiled,
+               "fly_s": round(fly_s, 2), "relabel_s": round(relabel_s, 2), "expert_codegen": None if mpc is None else mpc.compiled,
                "relabel_ms_per_label": round(1e3 * relabel_s / batch.stats["labels"], 2) if batch.stats["labels"] else None}
     summary["mlflow_run_id"] = _log_round(ctx, n, summary)
     return summary

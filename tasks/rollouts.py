@@ -9,15 +9,14 @@ import numpy as np
 
 from singer_core.control.params import MPCParams
 from singer_core.dynamics.params import DroneParams
-from singer_core.render.camera import CameraParams
-from singer_core.sim.params import RandomizationParams, RolloutParams, SimParams
-from tasks.planning import load_trajectories, seed_sequence
-from tasks.scene import load_scene
+from singer_core.sim.params import RandomizationParams, SimParams
+from tasks.planning import seed_sequence
 from tasks.stage import Node, Stage, StageContext, drop, node
 
 # CasADi builds its symbolic graphs with process-global state: two threads constructing or solving
-# MPC problems at once crash the process (seen as a segfault in MPCExpert.__init__). Thread runners
-# therefore fly one rollout batch at a time per process; Dask workers are processes and run in parallel.
+# MPC problems at once crash the process (seen as a segfault in MPCExpert.__init__). In one process the MPC
+# therefore solves one thing at a time; `runner.mpc_processes` (tasks.mpc_pool) and Dask's workers are processes
+# and run in parallel.
 CASADI_LOCK = threading.Lock()
 
 
@@ -35,23 +34,25 @@ def _empty(tmp: Path, window_steps: int) -> dict:
 
 
 def _rollouts_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
-    from singer_core.control import MPCExpert  # CasADi and torch: imported by the body, not by planning
-    from singer_core.sim import Simulator
-    from singer_core.sim.rollouts import randomized_rollouts
+    from tasks.mpc_pool import expert_rollouts, mpc_pool
 
     inp = n.inputs
-    sc = load_scene(ctx.input(n, "scene"))
-    trajs = load_trajectories(ctx.input(n, "trajectories"), inp["drone"])
-    chosen = [i for i in inp["branches"] if i < len(trajs)]  # batches are planned over planner.branches.num_branches
+    traj_path = ctx.input(n, "trajectories")
+    with np.load(traj_path / "trajectories.npz") as z:
+        count = int(z["count"])
+    chosen = [i for i in inp["branches"] if i < count]  # batches are planned over planner.branches.num_branches
     if not chosen:
         return _empty(tmp, inp["window_steps"])
-    cam = CameraParams(width=8, height=8, hfov_deg=90.0, near=0.05, far=100.0)  # metrics only; no rendering
-    sim = Simulator(sc, inp["drone"], cam, inp["sim"])
     seed = seed_sequence(inp["seed"], "rollouts", inp["fanout"])
-    with CASADI_LOCK:
-        expert = MPCExpert(inp["expert"], inp["drone"])
-        batch = randomized_rollouts([trajs[i] for i in chosen], chosen, sim, expert, inp["randomization"],
-                                    RolloutParams(inp["window_steps"], inp["expert"].max_tracking_error), seed)
+    args = (str(ctx.input(n, "scene")), str(traj_path), chosen, inp["randomization"], inp["expert"],
+            inp["drone"], inp["sim"], inp["window_steps"], seed)
+    if ctx.mpc_processes > 0:  # in a worker process: its own CasADi and GIL, beside the other batches and the renders
+        batch = mpc_pool(ctx.mpc_processes).submit(expert_rollouts, *args).result()
+    else:
+        from singer_core.control import MPCExpert  # CasADi and torch: imported by the body, not by planning
+
+        with CASADI_LOCK:
+            batch = expert_rollouts(*args, expert=MPCExpert(inp["expert"], inp["drone"]))
     np.savez(tmp / "rollouts.npz", states=batch.states, actions=batch.actions, theta=batch.theta, t=batch.t,
              branch_ids=batch.branch_ids, rollout_ids=batch.rollout_ids, start_times=batch.start_times)
     return batch.stats

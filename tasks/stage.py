@@ -102,14 +102,15 @@ class StageContext:
     """What a body gets besides its node: where the store is and how to run (none of it enters a key).
 
     device: torch device of the run; threads: torch CPU threads for the render stages (runner.threads_per_worker);
-    resolved: the run's resolved config, recorded in the dataset's attributes and in MLflow runs; relabel_processes:
-    worker processes for DAgger's relabelling (runner.relabel_processes; 0: in the stage's thread, `tasks.relabel`)."""
+    resolved: the run's resolved config, recorded in the dataset's attributes and in MLflow runs; mpc_processes:
+    worker processes for the MPC: rollouts and DAgger's relabelling (runner.mpc_processes; 0: in the stage's thread,
+    `tasks.mpc_pool`)."""
 
     artifacts: str
     device: str = "cpu"
     threads: int = 1
     resolved: dict = field(default_factory=dict)
-    relabel_processes: int = 0
+    mpc_processes: int = 0
 
     @property
     def store(self) -> StageStore:

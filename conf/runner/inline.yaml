@@ -5,5 +5,5 @@ address: ""              # (Dask only)
 branches_per_batch: 8    # branches per rollout / render / shard stage instance
 planning_slots: 1        # (local only)
 dagger_slots: 3          # (local only)
-relabel_processes: 0     # (stages run one at a time: nothing to relabel beside)
+mpc_processes: 0         # (stages run one at a time: nothing runs beside the MPC)
 dask: {}                 # (Dask only)

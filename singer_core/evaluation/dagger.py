@@ -39,7 +39,7 @@ class MixedFlights:
     task) and how many commands each flight took from the expert."""
 
     policy: Any
-    expert: ExpertFlights
+    expert: ExpertFlights | None  # None when β = 0: the expert is never asked
     rng: np.random.Generator
     expert_steps: np.ndarray
 
@@ -47,22 +47,25 @@ class MixedFlights:
 class MixedController:
     """A PrivilegedController flying β π* + (1 − β) π̂ (module docstring).
 
-    runtime: a singer_core.policy.PolicyRuntime; expert: the ExpertController of the same targets;
-    beta in [0, 1]; seed: root of the per-task coin streams. The policy observes every step and its
-    history records the command actually applied, so it sees its own flight as it will on board.
+    runtime: a singer_core.policy.PolicyRuntime; expert: the ExpertController of the same targets (None flies
+    the policy alone: beta must be 0); beta in [0, 1]; seed: root of the per-task coin streams. The policy observes
+    every step and its history records the command actually applied, so it sees its own flight as it will on board.
     """
 
     privileged = True
     perceives = True
 
-    def __init__(self, runtime: Any, expert: ExpertController, beta: float, seed: int = 0) -> None:
+    def __init__(self, runtime: Any, expert: ExpertController | None, beta: float, seed: int = 0) -> None:
         if not (math.isfinite(beta) and 0.0 <= beta <= 1.0):
             raise ConfigError(f"dagger beta must be in [0, 1], got {beta}")
+        if expert is None and beta > 0.0:
+            raise ConfigError(f"dagger beta {beta} mixes in the expert's commands, but no expert was given")
         self.runtime, self.expert, self.beta, self.seed = runtime, expert, float(beta), seed
 
     def reset(self, batch: int, task: EvalTask) -> MixedFlights:
         rng = np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(split_seed(f"{task.scene.name}|{task.query}"),)))
-        return MixedFlights(self.runtime.reset(batch), self.expert.reset(batch, task), rng, np.zeros(batch, np.int64))
+        expert = self.expert.reset(batch, task) if self.beta > 0.0 else None  # β = 0 never asks the expert
+        return MixedFlights(self.runtime.reset(batch), expert, rng, np.zeros(batch, np.int64))
 
     def act(self, state: MixedFlights, obs: Mapping[str, np.ndarray]) -> tuple[MixedFlights, np.ndarray]:
         cfg, sem = self.runtime.cfg, obs["semantic"]

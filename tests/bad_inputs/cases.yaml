@@ -72,9 +72,9 @@
 - id: perception_rates_disagree
   args: [status, runtime.perception_hz=10]
   expect: ["runtime.perception_hz=10.0 differs from perception.rate_hz=12.0"]
-- id: relabel_processes_under_dask
-  args: [status, runner=dask, runner.relabel_processes=1]
-  expect: ["runner.relabel_processes=1 with runner=dask", "add Dask workers instead"]
+- id: mpc_processes_under_dask
+  args: [status, runner=dask, runner.mpc_processes=1]
+  expect: ["runner.mpc_processes=1 with runner=dask", "add Dask workers instead"]
 - id: negative_dataset_rate
   args: [status, dataset.control_hz=-20]
   expect: ["dataset.control_hz must be > 0 Hz, got -20.0"]

@@ -37,12 +37,15 @@ def test_beta_zero_is_the_policy_and_beta_one_the_expert_bit_for_bit(task, tree,
     p = params(duration_s=2.0)
     experts = lambda: ExpertController(expert, {(task.scene.name, task.query): tree}, 0.3)  # noqa: E731
     pairs = [(MixedController(PolicyRuntime(net), experts(), beta=0.0), PolicyController(PolicyRuntime(net))),
+             (MixedController(PolicyRuntime(net), None, beta=0.0), PolicyController(PolicyRuntime(net))),
              (MixedController(PolicyRuntime(net), experts(), beta=1.0), experts())]
-    for mixed, alone in pairs:
+    for mixed, alone in pairs:  # β = 0 without an expert (a DAgger stage relabelling in a worker builds none)
         for a, b in zip(flights(mixed, task, p), flights(alone, task, p), strict=True):
             np.testing.assert_array_equal(a.states, b.states)
     with pytest.raises(ConfigError, match="beta"):
         MixedController(PolicyRuntime(net), experts(), beta=1.5)
+    with pytest.raises(ConfigError, match="no expert"):
+        MixedController(PolicyRuntime(net), None, beta=0.5)
 
 
 def test_a_mixture_flies_between_them(task, tree, expert, net):

@@ -106,7 +106,7 @@ def test_the_state_rung_trains_on_the_rounds_aggregate_from_the_rounds_history_e
 
 
 def test_a_worker_process_relabels_the_flights_into_the_same_windows(round1, tmp_path):
-    from tasks.relabel import shutdown
+    from tasks.mpc_pool import shutdown
     from tasks.rollouts import load_rollouts
     from tasks.stage import StageContext, run_stage
 
@@ -114,7 +114,7 @@ def test_a_worker_process_relabels_the_flights_into_the_same_windows(round1, tmp
     (fly,) = plan.dagger[0].fly
     art = tmp_path / "art"
     shutil.copytree(ctx.artifacts, art, ignore=shutil.ignore_patterns("dagger_fly"))
-    pooled = StageContext(str(art), threads=1, resolved=ctx.resolved, relabel_processes=1)
+    pooled = StageContext(str(art), threads=1, resolved=ctx.resolved, mpc_processes=1)
     saved = os.environ.get("MLFLOW_TRACKING_URI")  # as the fixture: later tests count the session store's runs
     try:
         rec = run_stage(fly, pooled)
