@@ -1,7 +1,7 @@
 # @package _global_
 # Standard preset: between quick and paper, meant to run end to end on a 2-core CPU box in about an hour.
-# 5 training scenes, 62 training queries (every object of those scenes but ground cover and what an evaluation split
-# asks for), 5 branches x 9 randomised 2 s windows per tree (~2,800 windows, ~110k expert samples), evaluated on the
+# 4 training scenes, 52 training queries (every object of those scenes but ground cover and what an evaluation split
+# asks for), 5 branches x 9 randomised 2 s windows per tree (~2,300 windows, ~90k expert samples), evaluated on the
 # SINGER paper's splits with 24 trials each:
 #   easy: training scenes and queries; medium: training scenes, queries never trained on;
 #   hard: an unseen scene (courtyard) with unseen queries; paraphrase: training queries asked in other words.
@@ -64,16 +64,6 @@ queries:
     - {scene: park, query: bush}
     - {scene: park, query: pine tree}
     - {scene: park, query: red ball}
-    - {scene: donut_kitchen, query: kitchen table}
-    - {scene: donut_kitchen, query: donut}
-    - {scene: donut_kitchen, query: wooden chair}
-    - {scene: donut_kitchen, query: blue chair}
-    - {scene: donut_kitchen, query: kitchen counter}
-    - {scene: donut_kitchen, query: fridge}
-    - {scene: donut_kitchen, query: trash can}
-    - {scene: donut_kitchen, query: potted plant}
-    - {scene: donut_kitchen, query: pantry cabinet}
-    - {scene: donut_kitchen, query: bar stool}
 planner:
   iterations: 2000
   branches:
