@@ -411,6 +411,9 @@ def main() -> None:
             raise
         typer.echo(f"error: {e}", err=True)
         sys.exit(2)
+    finally:  # the MPC workers, if a command started them: stopped here, not left to the interpreter's exit
+        if "tasks.mpc_pool" in sys.modules:
+            sys.modules["tasks.mpc_pool"].shutdown()
 
 
 if __name__ == "__main__":

@@ -136,11 +136,11 @@ def _fly_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
     t1 = time.perf_counter()
     solid = sc.opaque_points(inp["sim"].collision_min_opacity)
     if ctx.mpc_processes > 0:  # beside the flights, in a process of its own (tasks.mpc_pool)
-        from tasks.mpc_pool import mpc_pool, relabel_job
+        from tasks.mpc_pool import relabel_job, run_job
 
-        batch = mpc_pool(ctx.mpc_processes).submit(
-            relabel_job, inp["expert"], inp["drone"], inp["tree_expert"], inp["trajectory"],
-            str(ctx.input(n, "tree") / "tree.npz"), solid, flights, inp["window_steps"], inp["drone"].dt).result()
+        batch = run_job(
+            ctx.mpc_processes, relabel_job, inp["expert"], inp["drone"], inp["tree_expert"], inp["trajectory"],
+            str(ctx.input(n, "tree") / "tree.npz"), solid, flights, inp["window_steps"], inp["drone"].dt)
     else:
         emap = ExpertMap.build(tree, solid)
         with CASADI_LOCK:

@@ -19,6 +19,7 @@ import os
 import pickle
 import threading
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -41,7 +42,7 @@ _SIMS: dict[bytes, Any] = {}  # in a worker: the last simulators (a scene and it
 def _init_worker(parent: int) -> None:
     from tasks.lifetime import die_with
 
-    die_with(parent)
+    die_with(parent, kernel_signal=False)  # spawned from a stage's thread, which may end long before the process
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):  # before the first job imports numpy:
         os.environ.setdefault(var, "1")  # one core's worth of work each, no thread teams
 
@@ -103,17 +104,36 @@ def relabel_job(mpc: MPCParams, drone: DroneParams, tree_expert: TreeExpertParam
     return dagger_batch(expert, emap, flights, window_steps, dt)
 
 
+def _forget_after_fork() -> None:
+    """In a forked child: the parent's pool is the parent's (its queues and workers); the child starts its own."""
+    global _POOL, _POOL_LOCK
+    _POOL, _POOL_LOCK = None, threading.Lock()
+
+
+os.register_at_fork(after_in_child=_forget_after_fork)
+
+
 def mpc_pool(processes: int) -> ProcessPoolExecutor:
-    """This process's pool of `processes` MPC workers, started at the first call (a different size replaces it)."""
+    """This process's pool of `processes` MPC workers, started at the first call (a different size, or a pool broken
+    by a worker that died, is replaced)."""
     global _POOL, _POOL_SIZE
     with _POOL_LOCK:
-        if _POOL is None or _POOL_SIZE != processes:
+        if _POOL is None or _POOL_SIZE != processes or getattr(_POOL, "_broken", False):
             if _POOL is not None:
                 _POOL.shutdown(wait=False, cancel_futures=True)
             _POOL = ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn"),
                                         initializer=_init_worker, initargs=(os.getpid(),))
             _POOL_SIZE = processes
         return _POOL
+
+
+def run_job(processes: int, fn, *args):
+    """fn(*args) in a worker of this process's pool. A worker that died (the OOM killer, a signal) breaks the whole
+    pool: then a new pool runs the job once more, and a second death is the stage's error."""
+    try:
+        return mpc_pool(processes).submit(fn, *args).result()
+    except BrokenProcessPool:
+        return mpc_pool(processes).submit(fn, *args).result()
 
 
 def shutdown() -> None:

@@ -34,7 +34,7 @@ def _empty(tmp: Path, window_steps: int) -> dict:
 
 
 def _rollouts_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
-    from tasks.mpc_pool import expert_rollouts, mpc_pool
+    from tasks.mpc_pool import expert_rollouts, run_job
 
     inp = n.inputs
     traj_path = ctx.input(n, "trajectories")
@@ -47,7 +47,7 @@ def _rollouts_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
     args = (str(ctx.input(n, "scene")), str(traj_path), chosen, inp["randomization"], inp["expert"],
             inp["drone"], inp["sim"], inp["window_steps"], seed)
     if ctx.mpc_processes > 0:  # in a worker process: its own CasADi and GIL, beside the other batches and the renders
-        batch = mpc_pool(ctx.mpc_processes).submit(expert_rollouts, *args).result()
+        batch = run_job(ctx.mpc_processes, expert_rollouts, *args)
     else:
         from singer_core.control import MPCExpert  # CasADi and torch: imported by the body, not by planning
 

@@ -64,3 +64,26 @@ def test_a_worker_process_flies_the_same_rollout_batch_as_the_stage_thread(smoke
     assert out[0].keys() == out[1].keys()
     for k in out[0]:
         assert np.array_equal(out[0][k], out[1][k]), k
+
+
+def test_workers_outlive_the_thread_that_started_them_and_a_dead_one_is_replaced():
+    """A stage's thread submits first and may end long before the process (Prefect's pools reap idle threads): the
+    workers it spawned stay (the kernel's parent-death signal would fire at that thread's end). A worker that dies
+    breaks the pool; the next job gets a new one."""
+    import threading
+
+    from tasks.mpc_pool import mpc_pool, run_job, shutdown
+
+    try:
+        first: list[int] = []
+        t = threading.Thread(target=lambda: first.append(mpc_pool(1).submit(os.getpid).result()))
+        t.start()
+        t.join()
+        time.sleep(1.5)
+        assert run_job(1, os.getpid) == first[0], "the worker died with the thread that started it"
+        os.kill(first[0], signal.SIGKILL)
+        time.sleep(1.0)
+        replacement = run_job(1, os.getpid)
+        assert replacement != first[0] and os.path.exists(f"/proc/{replacement}")
+    finally:
+        shutdown()
