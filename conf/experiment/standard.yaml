@@ -67,7 +67,8 @@ queries:
 planner:
   iterations: 2000
   branches:
-    num_branches: 5  # 4 -> 5 (90k expert samples): medium 33 -> 75 % goal, easy 54 -> 71 % (docs/flight.md, eleventh session)
+    num_branches: 5  # 4 -> 5 (90k expert samples): medium 33 -> 75 % goal, easy 54 -> 71 % with train.seed 0; seed 1
+                     # gave 21 and 46 %, inside one config's seed spread (docs/flight.md, twelfth session)
 randomization:
   rollouts_per_branch: 9
 runner:
