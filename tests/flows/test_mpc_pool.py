@@ -67,9 +67,9 @@ def test_a_worker_process_flies_the_same_rollout_batch_as_the_stage_thread(smoke
 
 
 def test_workers_outlive_the_thread_that_started_them_and_a_dead_one_is_replaced():
-    """A stage's thread submits first and may end long before the process (Prefect's pools reap idle threads): the
-    workers it spawned stay (the kernel's parent-death signal would fire at that thread's end). A worker that dies
-    breaks the pool; the next job gets a new one."""
+    """A stage's thread submits first and may end long before the process (a flow's thread pool ends with the flow,
+    and one process may run several flows): the workers it spawned stay (the kernel's parent-death signal would fire
+    at that thread's end). A worker that dies breaks the pool; the next job gets a new one."""
     import threading
 
     from tasks.mpc_pool import mpc_pool, run_job, shutdown
