@@ -37,11 +37,14 @@ _POOL_SIZE = 0
 _POOL_LOCK = threading.Lock()
 _EXPERTS: dict[bytes, Any] = {}  # in a worker: MPC (+ tree expert) per configuration (building the MPC takes seconds)
 _SIMS: dict[bytes, Any] = {}  # in a worker: the last simulators (a scene and its collision tree), by scene file
+_IN_WORKER = False  # set by the worker initializer: what only a worker caches
 
 
 def _init_worker(parent: int) -> None:
     from tasks.lifetime import die_with
 
+    global _IN_WORKER
+    _IN_WORKER = True
     die_with(parent, kernel_signal=False)  # spawned from a stage's thread, which may end long before the process
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):  # before the first job imports numpy:
         os.environ.setdefault(var, "1")  # one core's worth of work each, no thread teams
@@ -67,9 +70,11 @@ def _expert(mpc: MPCParams, drone: DroneParams, tree_expert: TreeExpertParams, t
 
 def expert_rollouts(scene_folder: str, trajectories_path: str, branches: list[int], randomization: RandomizationParams,
                     mpc: MPCParams, drone: DroneParams, sim: SimParams, window_steps: int,
-                    seed: np.random.SeedSequence, expert=None) -> RolloutBatch:
-    """The rollout stage's work: fly `branches` of the trajectories under domain randomisation with the MPC
-    (`expert`, or this process's one for `mpc`). The same call in the stage's thread and in a worker."""
+                    seed: np.random.SeedSequence, lock: threading.Lock | None = None) -> RolloutBatch:
+    """The rollout stage's work: fly `branches` of the trajectories under domain randomisation with the MPC. The same
+    call in a worker (its cached MPC and simulators) and in the stage's thread, which passes the CasADi `lock`: the
+    MPC is then built and solved under it, the scene and trajectories loaded outside it."""
+    from singer_core.control import MPCExpert
     from singer_core.render.camera import CameraParams
     from singer_core.sim import Simulator
     from singer_core.sim.params import RolloutParams
@@ -82,14 +87,16 @@ def expert_rollouts(scene_folder: str, trajectories_path: str, branches: list[in
     if simulator is None:
         cam = CameraParams(width=8, height=8, hfov_deg=90.0, near=0.05, far=100.0)  # metrics only; no rendering
         simulator = Simulator(load_scene(Path(scene_folder)), drone, cam, sim)
-        if expert is None:  # a worker keeps a few scenes' simulators (it sees every scene of the run); a stage none
+        if _IN_WORKER:  # a worker keeps a few scenes' simulators (it sees every scene of the run)
             if len(_SIMS) >= 4:
                 _SIMS.pop(next(iter(_SIMS)))
             _SIMS[key] = simulator
-    trajs = load_trajectories(Path(trajectories_path), drone)
-    return randomized_rollouts([trajs[i] for i in branches], branches, simulator,
-                               _mpc(mpc, drone) if expert is None else expert, randomization,
-                               RolloutParams(window_steps, mpc.max_tracking_error), seed)
+    trajs = [load_trajectories(Path(trajectories_path), drone)[i] for i in branches]
+    params = RolloutParams(window_steps, mpc.max_tracking_error)
+    if lock is None:
+        return randomized_rollouts(trajs, branches, simulator, _mpc(mpc, drone), randomization, params, seed)
+    with lock:
+        return randomized_rollouts(trajs, branches, simulator, MPCExpert(mpc, drone), randomization, params, seed)
 
 
 def relabel_job(mpc: MPCParams, drone: DroneParams, tree_expert: TreeExpertParams, trajectory: TrajectoryParams,

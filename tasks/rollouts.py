@@ -49,10 +49,7 @@ def _rollouts_body(ctx: StageContext, n: Node, tmp: Path) -> dict:
     if ctx.mpc_processes > 0:  # in a worker process: its own CasADi and GIL, beside the other batches and the renders
         batch = run_job(ctx.mpc_processes, expert_rollouts, *args)
     else:
-        from singer_core.control import MPCExpert  # CasADi and torch: imported by the body, not by planning
-
-        with CASADI_LOCK:
-            batch = expert_rollouts(*args, expert=MPCExpert(inp["expert"], inp["drone"]))
+        batch = expert_rollouts(*args, lock=CASADI_LOCK)
     np.savez(tmp / "rollouts.npz", states=batch.states, actions=batch.actions, theta=batch.theta, t=batch.t,
              branch_ids=batch.branch_ids, rollout_ids=batch.rollout_ids, start_times=batch.start_times)
     return batch.stats
