@@ -120,14 +120,26 @@ def _goals(ctx: StageContext, n: Node) -> dict[tuple[str, str], list[float]]:
             for i, (scene, query) in enumerate(n.inputs["targets"])}
 
 
+# train fields that join a training stage's key only when set: at these values a store made before they existed
+# stays fresh
+_OFF_UNLESS_SET = {"lr_schedule": "constant", "ema_decay": 0.0}
+
+
+def _train_slice(train: TrainParams, *without: str) -> dict:
+    """train as a stage's key reads it: without `without`, and without the fields of _OFF_UNLESS_SET left off."""
+    return drop(train, *without, *(k for k, off in _OFF_UNLESS_SET.items() if getattr(train, k) == off))
+
+
 def _without_probe(inputs: dict) -> dict:
     """A stage's key slice without train.aux_goal_weight: stages it does not change keep their keys."""
-    return {**inputs, "train": drop(inputs["train"], "aux_goal_weight")}
+    return {**inputs, "train": _train_slice(inputs["train"], "aux_goal_weight")}
 
 
 def _command_slice(inputs: dict) -> dict:
     """The command stage's key: train.aux_goal_weight only when the probe runs (0 keeps the keys it had before)."""
-    return inputs if inputs["train"].aux_goal_weight > 0 else _without_probe(inputs)
+    if inputs["train"].aux_goal_weight > 0:
+        return {**inputs, "train": _train_slice(inputs["train"])}
+    return _without_probe(inputs)
 
 
 TRAIN_HISTORY = Stage("train_history", "train history encoder", "1", "training", "train",

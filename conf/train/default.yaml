@@ -15,6 +15,8 @@ channels_last: true       # vision CNN in channels-last memory format (same outp
 data_on_device: true      # CUDA only: item tables on the GPU (false: pinned host memory, async batch copies)
 aux_goal_weight: 0.0      # stage 2: weight of a linear probe on the vision feature regressing the target's body-frame
                           # position (training only; the policy and its ONNX are unchanged); 0 = off
+lr_schedule: constant     # constant | cosine: each stage decays the rate from lr to 0 over its Adam steps
+ema_decay: 0.0            # > 0: validate, pick and save a moving average of the weights (decay per Adam step); 0 = off
 history_steps: 5          # past steps in the history window (15 values each -> 75 inputs)
 history_hidden: [64, 32]  # history encoder MLP widths
 latent_dim: 8             # history latent width

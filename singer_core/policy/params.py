@@ -14,6 +14,7 @@ from singer_core.errors import ConfigError, SingerError, require
 from singer_core.perception.colormap import RunningNormalizer
 
 COMMAND_INPUTS = ("vision", "state")  # what the command head reads besides onboard and z: SVNet / StateSVNet
+LR_SCHEDULES = ("constant", "cosine")  # train.lr_schedule
 
 class CheckpointError(SingerError):
     """A checkpoint is missing, malformed, or does not fit the requested architecture or dataset."""
@@ -108,6 +109,12 @@ class TrainParams(SVNetArch):
     aux_goal_weight: weight of stage 2's auxiliary loss (0: off): a linear probe on the vision feature regresses
         the target's body-frame position (normalised), so the feature has to say where the object is. The probe
         exists only while training; the policy, its checkpoint and its ONNX graph are the same network
+    lr_schedule: "constant" (Adam at `lr` throughout) or "cosine" (each stage decays its rate from `lr` to 0 over its
+        optimiser steps, torch's CosineAnnealingLR; a DAgger round's warm stage starts again from `lr`)
+    ema_decay: 0 = off; else the checkpoint holds an exponential moving average of the trained weights (decay per
+        optimiser step, warmed up as min(decay, (1 + t) / (10 + t)) so early steps do not pin the initial weights):
+        validation, the best-epoch choice and the saved weights are the average's. Why: the last iterate of a
+        noisy Adam run is one draw around the optimum, and closed-loop flight is sensitive to that draw
     """
 
     epochs_history: int = 30
@@ -123,11 +130,17 @@ class TrainParams(SVNetArch):
     channels_last: bool = True
     data_on_device: bool = True
     aux_goal_weight: float = 0.0
+    lr_schedule: str = "constant"
+    ema_decay: float = 0.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
         require(self.aux_goal_weight >= 0 and math.isfinite(self.aux_goal_weight), ConfigError,
                 f"train.aux_goal_weight must be >= 0, got {self.aux_goal_weight}")
+        require(self.lr_schedule in LR_SCHEDULES, ConfigError,
+                f"train.lr_schedule must be one of {list(LR_SCHEDULES)}, got {self.lr_schedule!r}")
+        require(0.0 <= self.ema_decay < 1.0, ConfigError,
+                f"train.ema_decay must be in [0, 1) (0 = off), got {self.ema_decay}")
         for key in ("epochs_history", "epochs_command"):
             require(getattr(self, key) >= 0, ConfigError, f"train.{key} must be >= 0, got {getattr(self, key)}")
         require(self.batch_size >= 1, ConfigError, f"train.batch_size must be >= 1, got {self.batch_size}")

@@ -8,6 +8,8 @@ state variant instead (`StateSVNet`: the body-frame goal in place of the vision 
 With `train.aux_goal_weight` > 0 (and the centroids as `probe_goals`), a linear probe on the vision feature
 regresses the same body-frame goal beside the commands, a dense signal of where the object is for the CNN;
 the probe is dropped after training, so the policy and its checkpoint are the network as without it.
+`train.lr_schedule: cosine` decays each stage's Adam rate to 0 over its steps; `train.ema_decay` > 0 validates,
+picks and saves an exponential moving average of the trained weights (`WeightAverage`) instead of the last iterate.
 
 Windows are split by trajectory (`split_by_trajectory`), normalisation statistics come from the
 training split only, each stage keeps its best-validation checkpoint, and the same seed gives the
@@ -23,11 +25,12 @@ is two `index_select`s plus the network, channels-last. On CUDA the tables live 
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import math
 import os
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -227,6 +230,48 @@ def evaluate(model: SVNet, stage: str, tables: StageTables, idx: np.ndarray, bat
     return out
 
 
+class WeightAverage:
+    """Exponential moving average of a stage's trained parameters (train.ema_decay, as diffusion_policy keeps one).
+
+    update() after each optimiser step: shadow <- d * shadow + (1 - d) * weights, d = min(decay, (1 + t) / (10 + t))
+    at step t, so the first hundred steps follow the weights closely instead of pinning their random start.
+    applied() swaps the average into the model for validation and saving, and the live weights back after.
+    """
+
+    def __init__(self, params: Sequence[nn.Parameter], decay: float) -> None:
+        self.params, self.decay, self.steps = list(params), float(decay), 0
+        self.shadow = [p.detach().clone() for p in self.params]
+
+    @torch.no_grad()
+    def update(self) -> None:
+        self.steps += 1
+        weight = 1.0 - min(self.decay, (1.0 + self.steps) / (10.0 + self.steps))
+        for s, p in zip(self.shadow, self.params):
+            s.lerp_(p, weight)
+
+    @contextlib.contextmanager
+    def applied(self) -> Iterator[None]:
+        with torch.no_grad():
+            live = [p.detach().clone() for p in self.params]
+            for p, s in zip(self.params, self.shadow):
+                p.copy_(s)
+        try:
+            yield
+        finally:
+            with torch.no_grad():
+                for p, v in zip(self.params, live):
+                    p.copy_(v)
+
+
+def stage_steps(n_train: int, params: TrainParams, epochs: int) -> int:
+    """Optimiser steps a stage takes: full shuffled batches (the ragged last one dropped) per epoch, capped by
+    train.max_batches_per_epoch; what the cosine schedule decays over."""
+    per_epoch = n_train // params.batch_size if n_train >= params.batch_size else (1 if n_train else 0)
+    if params.max_batches_per_epoch is not None:
+        per_epoch = min(per_epoch, params.max_batches_per_epoch)
+    return epochs * per_epoch
+
+
 def train(
     dataset: str | os.PathLike[str] | SingerDataset,
     params: TrainParams,
@@ -349,15 +394,18 @@ def _train(
         for m in trained:
             m.requires_grad_(True)
         stage_probe = probe if stage == "command" else None
-        opt = torch.optim.Adam([p for m in [*trained, *([stage_probe] if stage_probe else [])] for p in m.parameters()],
-                               lr=params.lr, weight_decay=params.weight_decay, fused=True)  # one kernel for all
+        weights = [p for m in [*trained, *([stage_probe] if stage_probe else [])] for p in m.parameters()]
+        opt = torch.optim.Adam(weights, lr=params.lr, weight_decay=params.weight_decay, fused=True)  # one kernel for all
+        epochs = params.epochs_history if stage == "history" else params.epochs_command
+        sched = (torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, stage_steps(len(train_idx), params, epochs)))
+                 if params.lr_schedule == "cosine" else None)
+        ema = WeightAverage(weights, params.ema_decay) if params.ema_decay > 0 else None
         gen = torch.Generator().manual_seed(params.seed * 1000 + STAGES.index(stage))
         masks = torch.Generator(device=dev).manual_seed(params.seed * 1000 + 500 + STAGES.index(stage))
         seed_modules(model, dropout=masks)
         t_prep = time.perf_counter()
         tables = stage_tables(model, stage, tensors, dev, params.data_on_device, stage_probe)
         result.prepare_s += time.perf_counter() - t_prep
-        epochs = params.epochs_history if stage == "history" else params.epochs_command
         ckpt = out / f"{stage}.pt"
         best, best_state, seen, busy = math.inf, None, 0, 0.0
         for epoch in range(epochs):
@@ -374,22 +422,27 @@ def _train(
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
+                if sched is not None:
+                    sched.step()
+                if ema is not None:
+                    ema.update()
                 run_loss += loss.detach() * len(idx)  # stays on the device: no sync per step
                 run_n += len(idx)
             epoch_loss = float(run_loss) / max(run_n, 1)  # syncs a GPU before the clock is read
             dt, cpu = time.perf_counter() - t0, time.process_time() - c0
             seen, busy = seen + run_n, busy + dt
             metrics = {"train_loss": epoch_loss, "samples_per_s": run_n / max(dt, 1e-9),
-                       "samples_per_cpu_s": run_n / max(cpu, 1e-9)}
-            val = evaluate(model, stage, tables, val_idx, max(256, params.batch_size), params.channels_last,
-                           stage_probe) if len(val_idx) else {}
-            metrics.update({f"val_{k}": v for k, v in val.items()})
-            score = metrics.get("val_loss", metrics["train_loss"])
-            if score < best:
-                best = score
-                best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
-                save_checkpoint(model, ckpt, stage, {"epoch": epoch, "val_loss": score, "split_digest": digest,
-                                                     "dataset": str(ds.path), "train_params": asdict(params)})
+                       "samples_per_cpu_s": run_n / max(cpu, 1e-9), "lr": opt.param_groups[0]["lr"]}
+            with ema.applied() if ema is not None else contextlib.nullcontext():  # validate and keep the average
+                val = evaluate(model, stage, tables, val_idx, max(256, params.batch_size), params.channels_last,
+                               stage_probe) if len(val_idx) else {}
+                metrics.update({f"val_{k}": v for k, v in val.items()})
+                score = metrics.get("val_loss", metrics["train_loss"])
+                if score < best:
+                    best = score
+                    best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+                    save_checkpoint(model, ckpt, stage, {"epoch": epoch, "val_loss": score, "split_digest": digest,
+                                                         "dataset": str(ds.path), "train_params": asdict(params)})
             result.history.append({"stage": stage, "epoch": epoch, **metrics})
             if on_epoch is not None:
                 on_epoch(stage, epoch, metrics)
