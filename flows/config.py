@@ -85,6 +85,9 @@ class RunnerParams:
     planning_slots: (local only) centroid, tree and trajectory stages running at once, taken in plan order
         (`tasks.stage.PriorityGate`); 0 runs every ready one at once
     dagger_slots: (local only) DAgger flight stages running at once, in plan order; 0: every ready one
+    render_slots: (local only) shard stages (render + perceive + write) running at once, in plan order; 0: every
+        ready one. Renders share one process's GIL and cores; unbounded, the backlog of ready shards grows with
+        every finished rollout batch and crowds the MPC workers off the cores that feed it
     mpc_processes: worker processes for the MPC (`tasks.mpc_pool`): the expert rollouts and DAgger's relabelling;
         0 solves in the stage's thread under the CasADi lock (one solve at a time per process)
     dask: Dask settings (nested, as in dask's YAML) set while a run lasts (kind dask): they reach the LocalCluster
@@ -98,6 +101,7 @@ class RunnerParams:
     branches_per_batch: int = MISSING
     planning_slots: int = MISSING
     dagger_slots: int = MISSING
+    render_slots: int = MISSING
     mpc_processes: int = MISSING
     dask: dict[str, Any] = MISSING
 
@@ -106,7 +110,7 @@ class RunnerParams:
             raise ConfigError(f"runner.kind must be inline, local or dask, got '{self.kind}'")
         if self.address and not self.address.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
             raise ConfigError(f"runner.address must be a Dask scheduler address like tcp://host:8786, got '{self.address}'")
-        for key in ("planning_slots", "dagger_slots"):
+        for key in ("planning_slots", "dagger_slots", "render_slots"):
             if getattr(self, key) < 0:
                 raise ConfigError(f"runner.{key} must be >= 0 (0: no limit), got {getattr(self, key)}")
         if self.mpc_processes < 0:

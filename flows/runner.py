@@ -84,7 +84,8 @@ def execute(cfg: SingerConfig, ctx: StageContext, nodes: list[Node], progress: S
 
     local = cfg.runner.kind == "local"
     set_schedule({"planning": cfg.runner.planning_slots if local else 0,
-                  "dagger": cfg.runner.dagger_slots if local else 0}, nodes)
+                  "dagger": cfg.runner.dagger_slots if local else 0,
+                  "render": cfg.runner.render_slots if local else 0}, nodes)
     with stage_runner(cfg), progress:
         futures: dict[str, object] = {}
         cached: set[int] = set()

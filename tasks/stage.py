@@ -165,10 +165,12 @@ class PriorityGate:
                 self._cv.notify_all()
 
 
-# Gated stage families: the short planning stages in front of the rollout chain, and DAgger's flights (52 of them
+# Gated stage families: the short planning stages in front of the rollout chain, DAgger's flights (52 of them
 # at once shared two cores and the GIL, so each round's last flight ended ~10 min in; a few at a time, one flies
-# while another relabels under CasADi's lock).
-GATES = {"centroid": "planning", "tree": "planning", "trajectories": "planning", "dagger_fly": "dagger"}
+# while another relabels under CasADi's lock), and the shards: every finished rollout batch made one more shard
+# ready, and all of them rendering at once crowded the MPC worker processes, which fly the rollouts, off the cores.
+GATES = {"centroid": "planning", "tree": "planning", "trajectories": "planning", "dagger_fly": "dagger",
+         "shard": "render"}
 _gates: dict[str, PriorityGate] = {}
 _NO_GATE = PriorityGate(0)  # stages of no gated family
 _priority: dict[str, int] = {}

@@ -1,5 +1,5 @@
 """The planning gate (tasks.stage.PriorityGate): at most `slots` holders, freed slots go lowest priority first,
-and run_stage gates only the planning stages."""
+and run_stage gates only the stage families of `tasks.stage.GATES` (planning, DAgger flights, shards)."""
 
 from __future__ import annotations
 
@@ -102,3 +102,35 @@ def test_training_runs_on_one_thread_whoever_asks_and_errors_come_back():
     except ValueError as e:
         errors.append(str(e))
     assert errors == ["bad epoch"] and _on_trainer(threading.get_ident) in trainers  # the thread lives on
+
+
+@pytest.mark.parametrize(("name", "slots", "peak"), [("shard", 2, 2), ("shard", 0, 6), ("rollouts", 2, 6)])
+def test_run_stage_gates_the_shards_by_runner_render_slots(tmp_path, name, slots, peak):
+    """Shards (the renders) go through the `render` gate in plan order; other stages are not held by it."""
+    from tasks.stage import Node, Stage, StageContext, run_stage, set_schedule
+
+    active, seen, lock = [0], [0], threading.Lock()
+
+    def body(ctx, n, tmp):
+        with lock:
+            active[0] += 1
+            seen[0] = max(seen[0], active[0])
+        time.sleep(0.15)
+        with lock:
+            active[0] -= 1
+        return {"i": n.inputs["i"]}
+
+    stage = Stage(name, name, "1", "test", "i", {}, body)
+    nodes = [Node(stage, {"i": i}) for i in range(6)]
+    set_schedule({"render": slots}, nodes)
+    try:
+        ctx = StageContext(str(tmp_path))
+        threads = [threading.Thread(target=run_stage, args=(n, ctx)) for n in nodes]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(10)
+    finally:
+        set_schedule({}, [])
+    assert seen[0] == peak
+    assert all(ctx.store.done(name, n.key) for n in nodes)

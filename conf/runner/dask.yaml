@@ -5,6 +5,7 @@ address: ""              # tcp://host:port attaches to an existing Dask cluster 
 branches_per_batch: 8
 planning_slots: 1        # (local only: Dask schedules its own workers)
 dagger_slots: 3          # (local only: Dask schedules its own workers)
+render_slots: 2          # (local only: Dask schedules its own workers)
 mpc_processes: 0         # (each Dask worker is a process already)
 dask:                    # Dask settings while a run lasts (they shape the LocalCluster started here)
   distributed:

@@ -5,5 +5,6 @@ address: ""              # (Dask only)
 branches_per_batch: 8    # branches per rollout / render / shard stage instance
 planning_slots: 1        # (local only)
 dagger_slots: 3          # (local only)
+render_slots: 2          # (local only)
 mpc_processes: 0         # (stages run one at a time: nothing runs beside the MPC)
 dask: {}                 # (Dask only)
