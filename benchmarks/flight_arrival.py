@@ -1,8 +1,9 @@
 """How the rungs arrive at the goal, read from evaluations that ran (one or more artifacts roots, e.g. training seeds).
 
-    python benchmarks/flight_arrival.py ROOT [ROOT ...] [--goal-radius 2.0] [--json out.json]
+    python benchmarks/flight_arrival.py ROOT [ROOT ...] [--goal-radius 2.0] [--json out.json] [--all]
 
-For every trial of every `evaluate_split` record under ROOT/cache that came within the goal radius of the centroid
+For every trial of the splits of the newest report under ROOT/cache (the `evaluate` record last written; --all:
+every `evaluate_split` record there, e.g. of a root that several configs evaluated) that came within the goal radius
 (the trials' own `distance` trace), split by rung and by what followed (held: the outcome is "goal"; failed: it
 collided or left the bounds after entering), it reports
 - the speed at the first step inside the region, the highest speed after it and the closest approach;
@@ -26,9 +27,21 @@ import numpy as np
 BANDS = (1.5, 2.0, 2.25, 2.5, 3.0, 3.5, 4.0)  # m from the centroid
 
 
-def trials(root: Path):
-    """(record, trial dict, distance [T+1], speed [T+1]) of every trial of every evaluate_split under root/cache."""
-    for folder in sorted((root / "cache" / "evaluate_split").glob("*/")):
+def split_folders(root: Path, every: bool) -> list[Path]:
+    """The evaluate_split outputs of the newest report under root/cache (every one with `every`)."""
+    cache = root / "cache"
+    if every:
+        return sorted((cache / "evaluate_split").glob("*/"))
+    reports = sorted((cache / "evaluate").glob("*/stage.json"), key=lambda p: p.stat().st_mtime)
+    if not reports:
+        return []
+    ups = json.loads(reports[-1].read_text())["upstream"]
+    return [cache / "evaluate_split" / k for role, k in sorted(ups.items()) if role.startswith("split:")]
+
+
+def trials(root: Path, every: bool = False):
+    """(record, trial dict, distance [T+1], speed [T+1]) of every trial of the report's splits under root/cache."""
+    for folder in split_folders(root, every):
         if not (folder / "trials.json").is_file():
             continue
         rows = json.loads((folder / "trials.json").read_text())
@@ -38,12 +51,12 @@ def trials(root: Path):
                 yield folder.name, t, dist, np.linalg.norm(states[:, 3:6], axis=1)
 
 
-def summarise(roots: list[Path], goal_radius: float, dt: float) -> dict:
+def summarise(roots: list[Path], goal_radius: float, dt: float, every: bool = False) -> dict:
     entries: dict[tuple[str, str], list[tuple[float, ...]]] = collections.defaultdict(list)
     bands: dict[tuple[str, str], dict[int, list[float]]] = collections.defaultdict(lambda: collections.defaultdict(list))
     steps_max = 0
     for root in roots:
-        for _, t, dist, speed in trials(root):
+        for _, t, dist, speed in trials(root, every):
             inside = np.flatnonzero(dist < goal_radius)
             if not len(inside):
                 continue
@@ -76,13 +89,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--goal-radius", type=float, default=2.0, help="m; sim.goal_radius of the runs")
     ap.add_argument("--dt", type=float, default=0.05, help="s per control step (1 / drone.control_hz)")
     ap.add_argument("--json", type=Path, help="also write the figures here")
+    ap.add_argument("--all", action="store_true", help="every evaluate_split record, not only the newest report's")
     args = ap.parse_args(argv)
     missing = [str(r) for r in args.roots if not (r / "cache" / "evaluate_split").is_dir()]
     if missing:
         print(f"flight_arrival: no evaluations under {', '.join(missing)} (cache/evaluate_split); pass the "
               f"paths.artifacts of runs that evaluated", file=sys.stderr)
         return 2
-    figs = summarise(args.roots, args.goal_radius, args.dt)
+    figs = summarise(args.roots, args.goal_radius, args.dt, args.all)
     print(f"{'rung/after entry':<24} {'n':>4} {'entry v':>8} {'max v':>6} {'closest':>8} {'s after':>8} {'timeout':>8}")
     for k, f in figs.items():
         print(f"{k:<24} {f['trials']:>4} {f['entry_speed']:>8.2f} {f['max_speed_after']:>6.2f} {f['closest_m']:>8.2f} "
