@@ -112,7 +112,8 @@ class TrainParams(SVNetArch):
     lr_schedule: "constant" (Adam at `lr` throughout) or "cosine" (each stage decays its rate from `lr` to 0 over its
         optimiser steps, torch's CosineAnnealingLR; a DAgger round's warm stage starts again from `lr`)
     ema_decay: 0 = off; else the checkpoint holds an exponential moving average of the trained weights (decay per
-        optimiser step, warmed up as min(decay, (1 + t) / (10 + t)) so early steps do not pin the initial weights):
+        optimiser step, warmed up as min(decay, (1 + t) / (10 + t)): the average spans about the last tenth of the
+        steps until the decay is reached, so the initial weights never linger):
         validation, the best-epoch choice and the saved weights are the average's. Why: the last iterate of a
         noisy Adam run is one draw around the optimum, and closed-loop flight is sensitive to that draw
     """

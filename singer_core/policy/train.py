@@ -234,7 +234,8 @@ class WeightAverage:
     """Exponential moving average of a stage's trained parameters (train.ema_decay, as diffusion_policy keeps one).
 
     update() after each optimiser step: shadow <- d * shadow + (1 - d) * weights, d = min(decay, (1 + t) / (10 + t))
-    at step t, so the first hundred steps follow the weights closely instead of pinning their random start.
+    at step t: the average spans roughly the last tenth of the steps taken (never their random start) until d reaches
+    `decay`, after ~10 / (1 - decay) steps (0.999: ~9,000, more than a standard-preset stage takes).
     applied() swaps the average into the model for validation and saving, and the live weights back after.
     """
 
