@@ -109,13 +109,15 @@ def test_run_stage_gates_the_shards_by_runner_render_slots(tmp_path, name, slots
     """Shards (the renders) go through the `render` gate in plan order; other stages are not held by it."""
     from tasks.stage import Node, Stage, StageContext, run_stage, set_schedule
 
-    active, seen, lock = [0], [0], threading.Lock()
+    active, seen, lock, all_in = [0], [0], threading.Lock(), threading.Event()
 
     def body(ctx, n, tmp):
         with lock:
             active[0] += 1
             seen[0] = max(seen[0], active[0])
-        time.sleep(0.15)
+            if active[0] == 6:
+                all_in.set()
+        all_in.wait(5.0 if peak == 6 else 0.15)  # ungated: hold until all six are in, however loaded the box
         with lock:
             active[0] -= 1
         return {"i": n.inputs["i"]}
