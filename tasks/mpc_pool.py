@@ -91,7 +91,8 @@ def expert_rollouts(scene_folder: str, trajectories_path: str, branches: list[in
             if len(_SIMS) >= 4:
                 _SIMS.pop(next(iter(_SIMS)))
             _SIMS[key] = simulator
-    trajs = [load_trajectories(Path(trajectories_path), drone)[i] for i in branches]
+    every = load_trajectories(Path(trajectories_path), drone)
+    trajs = [every[i] for i in branches]
     params = RolloutParams(window_steps, mpc.max_tracking_error)
     if lock is None:
         return randomized_rollouts(trajs, branches, simulator, _mpc(mpc, drone), randomization, params, seed)
